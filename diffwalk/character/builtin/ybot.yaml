@@ -1,0 +1,138 @@
+# The Mixamo "Y Bot" of the thesis (SPEC.md), 22 parts, 109 kg, sized as an adult of 1.8 m.
+# Same frames and axis mapping as walker.yaml: Unity x -> y (legs, spine, head) or -y (arms),
+# Unity y -> -z, Unity z -> -x. Welded parts (spine2, shoulders, neck, hands, toes) have no
+# joint. Part names follow Mixamo's bones (mixamorig:Hips -> hips, Spine -> spine1, ...).
+#
+# Segment sizes (m): pelvis width 0.18, thigh 0.44, shin 0.43, ankle height 0.09, foot 0.16
+# (to the toe joint) + toe 0.08, three spine segments 0.10/0.12/0.14, neck 0.08, head
+# (capsule) radius 0.09 with top at 1.80, shoulder (clavicle) 0.14, upper arm 0.28,
+# forearm 0.26, hand box 0.18 long.
+name: ybot
+defaults:
+  drive: {stiffness: 40000, damping: 5000, max_force: 20000}
+  armature: 0.01
+  damping: 0.5
+parts:
+  - name: hips
+    parent: null
+    mass: 15
+    pos: [0, 0, 0.98]
+    shape: {type: capsule, radius: 0.10, from: [0, -0.07, 0.0], to: [0, 0.07, 0.0]}
+  - name: spine1
+    parent: hips
+    mass: 6
+    pos: [0, 0, 0.08]
+    joint: {y: [-20, 20], -z: [-20, 20], -x: [-15, 15]}
+    shape: {type: sphere, radius: 0.09, center: [0, 0, 0.05]}
+  - name: spine2
+    parent: spine1
+    mass: 4
+    pos: [0, 0, 0.10]
+    shape: {type: sphere, radius: 0.10, center: [0, 0, 0.06]}
+  - name: spine3
+    parent: spine2
+    mass: 3
+    pos: [0, 0, 0.12]
+    joint: {y: [-20, 20], -z: [-20, 20], -x: [-15, 15]}
+    shape: {type: sphere, radius: 0.10, center: [0, 0, 0.07]}
+  - name: neck
+    parent: spine3
+    mass: 1
+    pos: [0, 0, 0.14]
+    shape: {type: sphere, radius: 0.05, center: [0, 0, 0.04]}
+  - name: head
+    parent: neck
+    mass: 6
+    pos: [0, 0, 0.08]
+    joint: {y: [-30, 10], -z: [-20, 20]}
+    shape: {type: capsule, radius: 0.09, from: [0, 0, 0.07], to: [0, 0, 0.13]}
+  - name: shoulder_l
+    parent: spine3
+    mass: 2
+    pos: [0, 0.04, 0.11]
+    shape: {type: sphere, radius: 0.05, center: [0, 0.08, 0]}
+  - name: upper_arm_l
+    parent: shoulder_l
+    mass: 4
+    pos: [0, 0.14, 0]
+    joint: {-y: [-60, 120], -z: [-100, 100]}
+    shape: {type: capsule, radius: 0.045, from: [0, 0, -0.04], to: [0, 0, -0.24]}
+  - name: forearm_l
+    parent: upper_arm_l
+    mass: 3
+    pos: [0, 0, -0.28]
+    joint: {-y: [0, 160]}
+    shape: {type: capsule, radius: 0.04, from: [0, 0, -0.03], to: [0, 0, -0.23]}
+  - name: hand_l
+    parent: forearm_l
+    mass: 2
+    pos: [0, 0, -0.26]
+    shape: {type: box, size: [0.05, 0.09, 0.18], center: [0, 0, -0.09]}
+  - name: shoulder_r
+    parent: spine3
+    mass: 2
+    pos: [0, -0.04, 0.11]
+    shape: {type: sphere, radius: 0.05, center: [0, -0.08, 0]}
+  - name: upper_arm_r
+    parent: shoulder_r
+    mass: 4
+    pos: [0, -0.14, 0]
+    joint: {-y: [-60, 120], -z: [-100, 100]}
+    shape: {type: capsule, radius: 0.045, from: [0, 0, -0.04], to: [0, 0, -0.24]}
+  - name: forearm_r
+    parent: upper_arm_r
+    mass: 3
+    pos: [0, 0, -0.28]
+    joint: {-y: [0, 160]}
+    shape: {type: capsule, radius: 0.04, from: [0, 0, -0.03], to: [0, 0, -0.23]}
+  - name: hand_r
+    parent: forearm_r
+    mass: 2
+    pos: [0, 0, -0.26]
+    shape: {type: box, size: [0.05, 0.09, 0.18], center: [0, 0, -0.09]}
+  - name: thigh_l
+    parent: hips
+    mass: 14
+    pos: [0, 0.09, -0.02]
+    joint: {y: [-90, 60], -z: [-40, 40]}
+    shape: {type: capsule, radius: 0.07, from: [0, 0, -0.06], to: [0, 0, -0.38]}
+  - name: shin_l
+    parent: thigh_l
+    mass: 7
+    pos: [0, 0, -0.44]
+    joint: {y: [0, 120]}
+    shape: {type: capsule, radius: 0.05, from: [0, 0, -0.05], to: [0, 0, -0.38]}
+  - name: foot_l
+    parent: shin_l
+    mass: 4
+    pos: [0, 0, -0.43]
+    joint: {y: [-20, 20], -z: [-20, 20], -x: [-20, 20]}
+    shape: {type: box, size: [0.18, 0.10, 0.07], center: [0.05, 0, -0.055]}
+  - name: toe_l
+    parent: foot_l
+    mass: 1
+    pos: [0.14, 0, -0.07]
+    shape: {type: box, size: [0.08, 0.09, 0.04], center: [0.04, 0, -0.0]}
+  - name: thigh_r
+    parent: hips
+    mass: 14
+    pos: [0, -0.09, -0.02]
+    joint: {y: [-90, 60], -z: [-40, 40]}
+    shape: {type: capsule, radius: 0.07, from: [0, 0, -0.06], to: [0, 0, -0.38]}
+  - name: shin_r
+    parent: thigh_r
+    mass: 7
+    pos: [0, 0, -0.44]
+    joint: {y: [0, 120]}
+    shape: {type: capsule, radius: 0.05, from: [0, 0, -0.05], to: [0, 0, -0.38]}
+  - name: foot_r
+    parent: shin_r
+    mass: 4
+    pos: [0, 0, -0.43]
+    joint: {y: [-20, 20], -z: [-20, 20], -x: [-20, 20]}
+    shape: {type: box, size: [0.18, 0.10, 0.07], center: [0.05, 0, -0.055]}
+  - name: toe_r
+    parent: foot_r
+    mass: 1
+    pos: [0.14, 0, -0.07]
+    shape: {type: box, size: [0.08, 0.09, 0.04], center: [0.04, 0, -0.0]}

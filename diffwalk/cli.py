@@ -1,0 +1,81 @@
+"""diffwalk: differentiable-physics motion imitation and trajectory optimization.
+
+Usage:
+  diffwalk demo [--character walker] [--out DIR]       simulate a character, write BVH + PNG
+  diffwalk inspect CLIP                                 joints, frames, fps, units of a clip
+  diffwalk retarget CLIP --character walker -o REF.npz  clip -> reference of a character
+  diffwalk gradcheck [--format json]                    simulator gradients vs finite differences
+  diffwalk bench sim [--format json] [--device cpu]     simulator speed beside MuJoCo
+  diffwalk character NAME_OR_FILE [--mjcf OUT.xml]      summary of a character, MJCF export
+
+Run `diffwalk COMMAND --help` for a command's options. Bad input exits with status 2 and a
+one-line message naming the file and what was expected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# command -> (module, one-line help). Each module defines add_arguments(parser) and run(args).
+COMMANDS = {
+    "demo": ("diffwalk.sim.demo", "simulate a character and write a BVH and a PNG"),
+    "inspect": ("diffwalk.motion.cli_inspect", "describe a motion clip"),
+    "retarget": ("diffwalk.motion.cli_retarget", "retarget a clip to a character"),
+    "gradcheck": ("diffwalk.sim.gradcheck", "check simulator gradients against finite differences"),
+    "bench": ("diffwalk.bench", "benchmarks (bench sim)"),
+    "character": ("diffwalk.character.cli", "summarise a character, export MJCF"),
+}
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit status 2."""
+
+
+def _user_error_types():
+    types = [UsageError, FileNotFoundError]
+    for mod, name in (("diffwalk.character.articulation", "CharacterError"),
+                      ("diffwalk.motion.errors", "MotionError")):
+        try:
+            types.append(getattr(importlib.import_module(mod), name))
+        except (ImportError, AttributeError):
+            pass
+    return tuple(types)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="diffwalk", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    modules = {}
+    for name, (modname, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_)
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith("diffwalk"):
+                continue  # command not available in this build
+            raise
+        mod.add_arguments(p)
+        modules[name] = mod
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if args.command not in modules:
+        print(f"diffwalk: command {args.command!r} is not available", file=sys.stderr)
+        return 2
+    try:
+        rc = modules[args.command].run(args)
+    except _user_error_types() as e:
+        print(f"diffwalk {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("diffwalk: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
