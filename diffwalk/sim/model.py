@@ -1,0 +1,325 @@
+"""Model, State, Control and the stepping of the simulator (Newton's split).
+
+``Model`` is built once from an :class:`~diffwalk.character.Articulation` and never changes
+(its parameter arrays may require gradients). ``State`` and ``Control`` are per step.
+``Simulator.step(state_in, state_out, control, dt)`` never modifies its inputs.
+
+Every batched array has shape ``(world_count, ...)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ..character.articulation import GEOM_BOX, GEOM_CAPSULE, GEOM_SPHERE, Articulation, quat_to_matrix
+from .kernels import make_kernels
+
+DTYPES = {"float32": wp.float32, "float64": wp.float64}
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Physical and numerical options of the simulator (SI units)."""
+
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    """[m/s^2]"""
+    contact_stiffness: float = 1.0e5
+    """normal penalty stiffness per contact point [N/m]"""
+    contact_width: float = 1.0e-3
+    """softplus width of the normal force [m]: the force is smooth over about this depth"""
+    contact_damping_velocity: float = 0.1
+    """Hunt-Crossley velocity scale [m/s]: f_n = f_spring * (1 - v_z / v_d), smoothly >= 0"""
+    friction: float = 1.0
+    """Coulomb coefficient"""
+    friction_velocity: float = 5.0e-3
+    """regularisation of friction [m/s]: f_t = -mu f_n v_t / sqrt(|v_t|^2 + eps^2)"""
+    limit_stiffness: float = 1.0e5
+    """joint limit spring [N m/rad]; 0 disables limits"""
+    limit_damping: float = 100.0
+    """joint limit damper [N m s/rad]"""
+    limit_width: float = 2.0e-3
+    """softplus width of the limit spring [rad]"""
+    contact: bool = True
+    """ground contact on or off"""
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SimOptions":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown simulator option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        return cls(**d)
+
+
+def contact_points(art: Articulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Contact spheres of the geoms: (body (n,), centre in the body frame (n, 3), radius (n,)).
+
+    Spheres are one point; capsules the two cap centres (their lowest point is always at a
+    cap); boxes their 8 corners with radius 0.
+    """
+    bodies, local, radius = [], [], []
+    for g in range(art.geom_count):
+        if not art.geom_contact[g]:
+            continue
+        b = int(art.geom_body[g])
+        R = quat_to_matrix(art.geom_quat[g])
+        c = art.geom_pos[g]
+        size = art.geom_size[g]
+        t = int(art.geom_type[g])
+        if t == GEOM_SPHERE:
+            pts, r = [c], size[0]
+        elif t == GEOM_CAPSULE:
+            ax = R @ np.array([0.0, 0.0, size[1]])
+            pts, r = [c - ax, c + ax], size[0]
+        elif t == GEOM_BOX:
+            pts, r = [], 0.0
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    for sz in (-1, 1):
+                        pts.append(c + R @ (size * np.array([sx, sy, sz])))
+        else:
+            raise ValueError(f"unknown geom type {t}")
+        for p in pts:
+            bodies.append(b)
+            local.append(p)
+            radius.append(r)
+    return (np.array(bodies, dtype=np.int32), np.array(local, dtype=float).reshape(-1, 3),
+            np.array(radius, dtype=float))
+
+
+class Model:
+    """The simulator's immutable description of a character (warp arrays on ``device``).
+
+    Parameters that gradients may be taken with respect to (``requires_grad=True``):
+    ``body_mass`` (inertias scale with it: the shape stays, the density changes),
+    ``dof_stiffness`` and ``dof_drive_damping`` (drive gains).
+    """
+
+    def __init__(self, art: Articulation, *, options: SimOptions | None = None, dtype: str = "float32",
+                 device: str | None = None, requires_grad: bool = False):
+        if dtype not in DTYPES:
+            raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
+        self.articulation = art
+        self.options = options or SimOptions()
+        self.dtype_name = dtype
+        self.dtype = DTYPES[dtype]
+        self.device = wp.get_device(device)
+        self.requires_grad = requires_grad
+        self.kernels = make_kernels(self.dtype)
+        k = self.kernels
+        nf = np.float64 if dtype == "float64" else np.float32
+        dev = self.device
+
+        def arr(x, dt, grad=False):
+            return wp.array(np.ascontiguousarray(x), dtype=dt, device=dev, requires_grad=grad)
+
+        self.body_count = art.body_count
+        self.dof_count = art.dof_count
+        self.coord_count = art.coord_count
+        self.joint_count = art.joint_count
+        self.body_parent = arr(art.body_parent, int)
+        """parent body index, -1 for the root, shape (nb,)"""
+        self.body_pos = arr(art.body_pos.astype(nf), k.vec3)
+        """body origin in the parent frame at rest [m], shape (nb,)"""
+        self.body_quat = arr(art.body_quat.astype(nf), k.quat)
+        """body orientation in the parent frame (x, y, z, w), shape (nb,)"""
+        self.body_mass = arr(art.body_mass.astype(nf), self.dtype, requires_grad)
+        """[kg], shape (nb,)"""
+        self.body_com = arr(art.body_com.astype(nf), k.vec3)
+        """centre of mass in the body frame [m], shape (nb,)"""
+        self.body_inertia_unit = arr((art.body_inertia / art.body_mass[:, None, None]).astype(nf), k.mat33)
+        """inertia per unit mass about the centre of mass, body frame [m^2], shape (nb,)"""
+        self.body_dof_start = arr(art.body_dof_start, int)
+        self.body_dof_count = arr(art.body_dof_count, int)
+        self.dof_body = arr(art.dof_body, int)
+        self.dof_axis = arr(art.dof_axis.astype(nf), k.vec3)
+        """hinge axis in the body frame, shape (nv,)"""
+        self.dof_anchor = arr(art.dof_anchor.astype(nf), k.vec3)
+        """hinge anchor in the body frame [m], shape (nv,)"""
+        lo = np.where(np.isfinite(art.dof_lower), art.dof_lower, -1e6)
+        hi = np.where(np.isfinite(art.dof_upper), art.dof_upper, 1e6)
+        self.dof_lower = arr(lo.astype(nf), self.dtype)
+        """[rad], shape (nv,)"""
+        self.dof_upper = arr(hi.astype(nf), self.dtype)
+        """[rad], shape (nv,)"""
+        self.dof_armature = arr(art.dof_armature.astype(nf), self.dtype)
+        """[kg m^2], shape (nv,)"""
+        self.dof_damping = arr(art.dof_damping.astype(nf), self.dtype)
+        """passive damping [N m s/rad], shape (nv,)"""
+        self.dof_stiffness = arr(art.dof_stiffness.astype(nf), self.dtype, requires_grad)
+        """drive spring [N m/rad], shape (nv,)"""
+        self.dof_drive_damping = arr(art.dof_drive_damping.astype(nf), self.dtype, requires_grad)
+        """drive damper [N m s/rad], shape (nv,)"""
+        self.dof_joint = arr(art.dof_joint, int)
+        """driven joint of each dof (-1: undriven), shape (nv,)"""
+        anc_start, anc_count, anc = [], [], []
+        for d in range(art.dof_count):
+            a = art.dof_ancestors(d)
+            anc_start.append(len(anc))
+            anc_count.append(len(a))
+            anc.extend(a)
+        self.dof_anc_start = arr(np.array(anc_start, dtype=np.int32), int)
+        self.dof_anc_count = arr(np.array(anc_count, dtype=np.int32), int)
+        self.dof_anc = arr(np.array(anc if anc else [0], dtype=np.int32), int)
+        """ancestor dofs of each dof, nearest first, flattened"""
+        self.joint_max_force = arr(art.joint_max_force.astype(nf) if art.joint_count else np.zeros(1, nf), self.dtype)
+        """maximum drive torque per driven joint [N m], shape (nj,)"""
+        cb, cl, cr = contact_points(art)
+        if not self.options.contact:
+            cb, cl, cr = cb[:0], cl[:0], cr[:0]
+        self.contact_point_count = len(cb)
+        self.cp_body = arr(cb if len(cb) else np.zeros(0, np.int32), int)
+        self.cp_local = arr(cl.astype(nf), k.vec3)
+        self.cp_radius = arr(cr.astype(nf), self.dtype)
+        self._np_dtype = nf
+
+    # ------------------------------------------------------------------------------------
+    def state(self, world_count: int = 1, *, requires_grad: bool | None = None) -> "State":
+        """A state at the rest pose of the character in every world."""
+        rg = self.requires_grad if requires_grad is None else requires_grad
+        q = np.tile(self.articulation.rest_q(), (world_count, 1)).astype(self._np_dtype)
+        return State(
+            q=wp.array(q, dtype=self.dtype, device=self.device, requires_grad=rg),
+            qd=wp.zeros((world_count, self.dof_count), dtype=self.dtype, device=self.device, requires_grad=rg),
+        )
+
+    def control(self, world_count: int = 1, *, requires_grad: bool | None = None) -> "Control":
+        """Drives holding the rest pose at full strength, no external force."""
+        rg = self.requires_grad if requires_grad is None else requires_grad
+        z = lambda *s: wp.zeros(s, dtype=self.dtype, device=self.device, requires_grad=rg)  # noqa: E731
+        c = Control(target=z(world_count, self.dof_count), strength=z(world_count, max(self.joint_count, 1)),
+                    tau=z(world_count, self.dof_count))
+        c.strength.fill_(1.0)
+        return c
+
+
+@dataclass
+class State:
+    """Per-step state of all worlds."""
+
+    q: wp.array
+    """generalized coordinates: root position [m], root quaternion (x, y, z, w), hinge angles
+    [rad]; shape (world_count, nq)"""
+    qd: wp.array
+    """generalized velocities: root linear velocity (world) [m/s], root angular velocity (body
+    frame) [rad/s], hinge rates [rad/s]; shape (world_count, nv)"""
+
+    @property
+    def world_count(self) -> int:
+        return self.q.shape[0]
+
+    def assign(self, other: "State") -> None:
+        wp.copy(self.q, other.q)
+        wp.copy(self.qd, other.qd)
+
+    def clone(self, requires_grad: bool | None = None) -> "State":
+        rg = self.q.requires_grad if requires_grad is None else requires_grad
+        return State(q=wp.clone(self.q, requires_grad=rg), qd=wp.clone(self.qd, requires_grad=rg))
+
+
+@dataclass
+class Control:
+    """Per-step control of all worlds."""
+
+    target: wp.array
+    """drive target angle per dof [rad] (root entries unused); shape (world_count, nv)"""
+    strength: wp.array
+    """drive strength per driven joint in [0, 1], scaling its maximum force; shape (world_count, nj)"""
+    tau: wp.array
+    """external generalized force per dof [N or N m]; shape (world_count, nv)"""
+
+    @property
+    def world_count(self) -> int:
+        return self.target.shape[0]
+
+
+class Scratch:
+    """Intermediate arrays of one substep (one set per substep on a tape)."""
+
+    def __init__(self, model: Model, world_count: int, requires_grad: bool):
+        k = model.kernels
+        nb, nv, ncp = model.body_count, model.dof_count, max(model.contact_point_count, 1)
+        dev = model.device
+
+        def z(shape, dt):
+            return wp.zeros(shape, dtype=dt, device=dev, requires_grad=requires_grad)
+
+        W = world_count
+        self.world_count = W
+        self.x_pos = z((W, nb), k.vec3)
+        self.x_rot = z((W, nb), k.quat)
+        self.s_ang = z((W, nv), k.vec3)
+        self.s_lin = z((W, nv), k.vec3)
+        self.v_ang = z((W, nb), k.vec3)
+        self.v_lin = z((W, nb), k.vec3)
+        self.a_ang = z((W, nb), k.vec3)
+        self.a_lin = z((W, nb), k.vec3)
+        self.f_ang = z((W, nb), k.vec3)
+        self.f_lin = z((W, nb), k.vec3)
+        self.c_ww = z((W, nb), k.mat33)
+        self.c_wv = z((W, nb), k.mat33)
+        self.c_vv = z((W, nb), k.mat33)
+        self.cp_force = z((W, ncp), k.vec3)
+        """contact force per contact point (world) [N], shape (world_count, points)"""
+        self.hmat = z((W, nv, nv), model.dtype)
+        self.lmat = z((W, nv, nv), model.dtype)
+        self.dvec = z((W, nv), model.dtype)
+        self.rhs = z((W, nv), model.dtype)
+        self.yvec = z((W, nv), model.dtype)
+        self.zvec = z((W, nv), model.dtype)
+        self.dqd = z((W, nv), model.dtype)
+
+    def arrays(self) -> list:
+        return [self.x_pos, self.x_rot, self.s_ang, self.s_lin, self.v_ang, self.v_lin, self.a_ang,
+                self.a_lin, self.f_ang, self.f_lin, self.c_ww, self.c_wv, self.c_vv, self.cp_force,
+                self.hmat, self.lmat, self.dvec, self.rhs, self.yvec, self.zvec, self.dqd]
+
+
+class Simulator:
+    """Steps a Model. ``step`` is one substep; ``control_step`` holds a control for several."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        self._scratch: dict[tuple[int, bool], Scratch] = {}
+
+    def scratch(self, world_count: int, requires_grad: bool = False) -> Scratch:
+        """a reusable scratch set (for steps that are not on a tape)"""
+        key = (world_count, requires_grad)
+        if key not in self._scratch:
+            self._scratch[key] = Scratch(self.model, world_count, requires_grad)
+        return self._scratch[key]
+
+    def step(self, state_in: State, state_out: State, control: Control, dt: float,
+             scratch: Scratch | None = None) -> Scratch:
+        """Advance every world by one substep of ``dt`` seconds; returns the scratch used.
+
+        On a ``wp.Tape`` pass a fresh ``Scratch`` per substep (``Rollout`` does), so that no
+        array read earlier on the tape is overwritten.
+        """
+        m = self.model
+        W = state_in.world_count
+        if scratch is None:
+            scratch = self.scratch(W, state_in.q.requires_grad)
+        o = m.options
+        dt_ = m.dtype
+        wp.launch(
+            m.kernels.step, dim=W, device=m.device,
+            inputs=[
+                m.body_parent, m.body_pos, m.body_quat, m.body_mass, m.body_com, m.body_inertia_unit,
+                m.body_dof_start, m.body_dof_count, m.dof_body, m.dof_axis, m.dof_anchor, m.dof_lower,
+                m.dof_upper, m.dof_armature, m.dof_damping, m.dof_stiffness, m.dof_drive_damping,
+                m.dof_joint, m.dof_anc_start, m.dof_anc_count, m.dof_anc, m.joint_max_force,
+                m.cp_body, m.cp_local, m.cp_radius,
+                m.kernels.vec3(*o.gravity), dt_(o.contact_stiffness), dt_(o.contact_width),
+                dt_(o.contact_damping_velocity), dt_(o.friction), dt_(o.friction_velocity),
+                dt_(o.limit_stiffness), dt_(o.limit_damping), dt_(o.limit_width), dt_(dt),
+                state_in.q, state_in.qd, control.target, control.strength, control.tau,
+                *scratch.arrays(),
+            ],
+            outputs=[state_out.q, state_out.qd],
+        )
+        return scratch
