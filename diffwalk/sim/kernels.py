@@ -78,80 +78,90 @@ def make_kernels(dtype):
         dq = quat(half[0] * s, half[1] * s, half[2] * s, c)
         return wp.normalize(q * dq)
 
-    @wp.kernel
-    def step_kernel(
-        # Model:
-        body_parent: wp.array(dtype=int),
-        body_pos: wp.array(dtype=vec3),
-        body_quat: wp.array(dtype=quat),
-        body_mass: wp.array(dtype=dtype),
-        body_com: wp.array(dtype=vec3),
-        body_inertia_unit: wp.array(dtype=mat33),
-        body_dof_start: wp.array(dtype=int),
-        body_dof_count: wp.array(dtype=int),
-        dof_body: wp.array(dtype=int),
-        dof_axis: wp.array(dtype=vec3),
-        dof_anchor: wp.array(dtype=vec3),
-        dof_lower: wp.array(dtype=dtype),
-        dof_upper: wp.array(dtype=dtype),
-        dof_armature: wp.array(dtype=dtype),
-        dof_damping: wp.array(dtype=dtype),
-        dof_stiffness: wp.array(dtype=dtype),
-        dof_drive_damping: wp.array(dtype=dtype),
-        dof_joint: wp.array(dtype=int),
-        dof_anc_start: wp.array(dtype=int),
-        dof_anc_count: wp.array(dtype=int),
-        dof_anc: wp.array(dtype=int),
-        joint_max_force: wp.array(dtype=dtype),
-        cp_body: wp.array(dtype=int),
-        cp_local: wp.array(dtype=vec3),
-        cp_radius: wp.array(dtype=dtype),
-        gravity: vec3,
-        contact_ke: dtype,
-        contact_width: dtype,
-        contact_vd: dtype,
-        friction_mu: dtype,
-        friction_eps: dtype,
-        limit_ke: dtype,
-        limit_kd: dtype,
-        limit_width: dtype,
-        h: dtype,
-        # Data in:
+    @wp.struct
+    class ModelData:
+        """the Model's arrays and options, one launch argument"""
+
+        body_parent: wp.array(dtype=int)
+        body_pos: wp.array(dtype=vec3)
+        body_quat: wp.array(dtype=quat)
+        body_mass: wp.array(dtype=dtype)
+        body_com: wp.array(dtype=vec3)
+        body_inertia_unit: wp.array(dtype=mat33)
+        body_dof_start: wp.array(dtype=int)
+        body_dof_count: wp.array(dtype=int)
+        dof_body: wp.array(dtype=int)
+        dof_axis: wp.array(dtype=vec3)
+        dof_anchor: wp.array(dtype=vec3)
+        dof_lower: wp.array(dtype=dtype)
+        dof_upper: wp.array(dtype=dtype)
+        dof_armature: wp.array(dtype=dtype)
+        dof_damping: wp.array(dtype=dtype)
+        dof_stiffness: wp.array(dtype=dtype)
+        dof_drive_damping: wp.array(dtype=dtype)
+        dof_joint: wp.array(dtype=int)
+        dof_anc_start: wp.array(dtype=int)
+        dof_anc_count: wp.array(dtype=int)
+        dof_anc: wp.array(dtype=int)
+        joint_max_force: wp.array(dtype=dtype)
+        cp_body: wp.array(dtype=int)
+        cp_local: wp.array(dtype=vec3)
+        cp_radius: wp.array(dtype=dtype)
+        gravity: vec3
+        contact_ke: dtype
+        contact_width: dtype
+        contact_vd: dtype
+        friction_mu: dtype
+        friction_eps: dtype
+        limit_ke: dtype
+        limit_kd: dtype
+        limit_width: dtype
+        h: dtype
+
+    @wp.struct
+    class ScratchData:
+        """intermediates of one substep, written once each"""
+
+        x_pos: wp.array2d(dtype=vec3)
+        x_rot: wp.array2d(dtype=quat)
+        s_ang: wp.array2d(dtype=vec3)
+        s_lin: wp.array2d(dtype=vec3)
+        v_ang: wp.array2d(dtype=vec3)
+        v_lin: wp.array2d(dtype=vec3)
+        a_ang: wp.array2d(dtype=vec3)
+        a_lin: wp.array2d(dtype=vec3)
+        f_ang: wp.array2d(dtype=vec3)
+        f_lin: wp.array2d(dtype=vec3)
+        c_ww: wp.array2d(dtype=mat33)
+        c_wv: wp.array2d(dtype=mat33)
+        c_vv: wp.array2d(dtype=mat33)
+        cp_force: wp.array2d(dtype=vec3)
+        hdiag: wp.array2d(dtype=dtype)
+        hoff: wp.array2d(dtype=dtype)
+        lmat: wp.array2d(dtype=dtype)
+        dvec: wp.array2d(dtype=dtype)
+        rhs: wp.array2d(dtype=dtype)
+        yvec: wp.array2d(dtype=dtype)
+        zvec: wp.array2d(dtype=dtype)
+        dqd: wp.array2d(dtype=dtype)
+
+    @wp.func
+    def substep(
+        w: int,
+        model: ModelData,
         q_in: wp.array2d(dtype=dtype),
         qd_in: wp.array2d(dtype=dtype),
         target_in: wp.array2d(dtype=dtype),
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
-        # Scratch (written once per substep):
-        x_pos: wp.array2d(dtype=vec3),
-        x_rot: wp.array2d(dtype=quat),
-        s_ang: wp.array2d(dtype=vec3),
-        s_lin: wp.array2d(dtype=vec3),
-        v_ang: wp.array2d(dtype=vec3),
-        v_lin: wp.array2d(dtype=vec3),
-        a_ang: wp.array2d(dtype=vec3),
-        a_lin: wp.array2d(dtype=vec3),
-        f_ang: wp.array2d(dtype=vec3),
-        f_lin: wp.array2d(dtype=vec3),
-        c_ww: wp.array2d(dtype=mat33),
-        c_wv: wp.array2d(dtype=mat33),
-        c_vv: wp.array2d(dtype=mat33),
-        cp_force: wp.array2d(dtype=vec3),
-        hmat: wp.array3d(dtype=dtype),
-        lmat: wp.array3d(dtype=dtype),
-        dvec: wp.array2d(dtype=dtype),
-        rhs: wp.array2d(dtype=dtype),
-        yvec: wp.array2d(dtype=dtype),
-        zvec: wp.array2d(dtype=dtype),
-        dqd: wp.array2d(dtype=dtype),
-        # Data out:
+        scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
     ):
-        w = wp.tid()
-        nb = body_parent.shape[0]
-        nv = dof_body.shape[0]
-        ncp = cp_body.shape[0]
+        """one substep of world w: (q_in, qd_in) -> (q_out, qd_out)"""
+        nb = model.body_parent.shape[0]
+        nv = model.dof_body.shape[0]
+        ncp = model.cp_body.shape[0]
         zero3 = vec3(dtype(0.0), dtype(0.0), dtype(0.0))
 
         p0 = vec3(q_in[w, 0], q_in[w, 1], q_in[w, 2])
@@ -160,199 +170,200 @@ def make_kernels(dtype):
         w0 = wp.quat_rotate(r0, vec3(qd_in[w, 3], qd_in[w, 4], qd_in[w, 5]))
 
         # 1-2. kinematics, motion subspaces, velocities, velocity-product accelerations
-        x_pos[w, 0] = p0
-        x_rot[w, 0] = r0
-        v_ang[w, 0] = w0
-        v_lin[w, 0] = v0
-        a_ang[w, 0] = zero3
-        a_lin[w, 0] = -gravity - wp.cross(w0, v0)
+        scr.x_pos[w, 0] = p0
+        scr.x_rot[w, 0] = r0
+        scr.v_ang[w, 0] = w0
+        scr.v_lin[w, 0] = v0
+        scr.a_ang[w, 0] = zero3
+        scr.a_lin[w, 0] = -model.gravity - wp.cross(w0, v0)
         ex = vec3(dtype(1.0), dtype(0.0), dtype(0.0))
         ey = vec3(dtype(0.0), dtype(1.0), dtype(0.0))
         ez = vec3(dtype(0.0), dtype(0.0), dtype(1.0))
-        s_lin[w, 0] = ex
-        s_lin[w, 1] = ey
-        s_lin[w, 2] = ez
-        s_ang[w, 3] = wp.quat_rotate(r0, ex)
-        s_ang[w, 4] = wp.quat_rotate(r0, ey)
-        s_ang[w, 5] = wp.quat_rotate(r0, ez)
+        scr.s_lin[w, 0] = ex
+        scr.s_lin[w, 1] = ey
+        scr.s_lin[w, 2] = ez
+        scr.s_ang[w, 3] = wp.quat_rotate(r0, ex)
+        scr.s_ang[w, 4] = wp.quat_rotate(r0, ey)
+        scr.s_ang[w, 5] = wp.quat_rotate(r0, ez)
         for k in range(3):
-            s_ang[w, k] = zero3
-            s_lin[w, 3 + k] = zero3
+            scr.s_ang[w, k] = zero3
+            scr.s_lin[w, 3 + k] = zero3
         for b in range(1, nb):
-            p = body_parent[b]
-            rot = x_rot[w, p] * body_quat[b]
-            pos = x_pos[w, p] + wp.quat_rotate(x_rot[w, p], body_pos[b])
-            va = v_ang[w, p]
-            vl = v_lin[w, p]
-            aa = a_ang[w, p]
-            al = a_lin[w, p]
-            d0 = body_dof_start[b]
-            cnt = body_dof_count[b]
+            p = model.body_parent[b]
+            rot = scr.x_rot[w, p] * model.body_quat[b]
+            pos = scr.x_pos[w, p] + wp.quat_rotate(scr.x_rot[w, p], model.body_pos[b])
+            va = scr.v_ang[w, p]
+            vl = scr.v_lin[w, p]
+            aa = scr.a_ang[w, p]
+            al = scr.a_lin[w, p]
+            d0 = model.body_dof_start[b]
+            cnt = model.body_dof_count[b]
             for k in range(3):
                 if k < cnt:
                     d = d0 + k
-                    ax = wp.quat_rotate(rot, dof_axis[d])
-                    anc = pos + wp.quat_rotate(rot, dof_anchor[d])
+                    ax = wp.quat_rotate(rot, model.dof_axis[d])
+                    anc = pos + wp.quat_rotate(rot, model.dof_anchor[d])
                     sl = wp.cross(anc - p0, ax)
-                    s_ang[w, d] = ax
-                    s_lin[w, d] = sl
+                    scr.s_ang[w, d] = ax
+                    scr.s_lin[w, d] = sl
                     qdd = qd_in[w, d]
                     va = va + ax * qdd
                     vl = vl + sl * qdd
                     # d/dt S = v x S (spatial motion cross product)
                     aa = aa + wp.cross(va, ax) * qdd
                     al = al + (wp.cross(va, sl) + wp.cross(vl, ax)) * qdd
-                    rq = wp.quat_from_axis_angle(dof_axis[d], q_in[w, d + 1])
+                    rq = wp.quat_from_axis_angle(model.dof_axis[d], q_in[w, d + 1])
                     rot_new = rot * rq
-                    pos = anc - wp.quat_rotate(rot_new, dof_anchor[d])
+                    pos = anc - wp.quat_rotate(rot_new, model.dof_anchor[d])
                     rot = rot_new
-            x_pos[w, b] = pos
-            x_rot[w, b] = rot
-            v_ang[w, b] = va
-            v_lin[w, b] = vl
-            a_ang[w, b] = aa
-            a_lin[w, b] = al
+            scr.x_pos[w, b] = pos
+            scr.x_rot[w, b] = rot
+            scr.v_ang[w, b] = va
+            scr.v_lin[w, b] = vl
+            scr.a_ang[w, b] = aa
+            scr.a_lin[w, b] = al
 
         # composite-inertia init: body spatial inertia about p0 in world axes
         for b in range(nb):
-            m = body_mass[b]
-            R = wp.quat_to_matrix(x_rot[w, b])
-            c = x_pos[w, b] + R * body_com[b] - p0
+            m = model.body_mass[b]
+            R = wp.quat_to_matrix(scr.x_rot[w, b])
+            c = scr.x_pos[w, b] + R * model.body_com[b] - p0
             hm = c * m
-            Ic = R * (body_inertia_unit[b] * m) * wp.transpose(R)
+            Ic = R * (model.body_inertia_unit[b] * m) * wp.transpose(R)
             Ib = Ic + (wp.identity(n=3, dtype=dtype) * wp.dot(c, c) - wp.outer(c, c)) * m
-            c_ww[w, b] = Ib
-            c_wv[w, b] = wp.skew(hm)
-            c_vv[w, b] = wp.identity(n=3, dtype=dtype) * m
+            scr.c_ww[w, b] = Ib
+            scr.c_wv[w, b] = wp.skew(hm)
+            scr.c_vv[w, b] = wp.identity(n=3, dtype=dtype) * m
             # RNEA body force: I a + v x* (I v)
-            va = v_ang[w, b]
-            vl = v_lin[w, b]
-            aa = a_ang[w, b]
-            al = a_lin[w, b]
+            va = scr.v_ang[w, b]
+            vl = scr.v_lin[w, b]
+            aa = scr.a_ang[w, b]
+            al = scr.a_lin[w, b]
             L = Ib * va + wp.cross(hm, vl)
             P = vl * m - wp.cross(hm, va)
             fa = Ib * aa + wp.cross(hm, al) + wp.cross(va, L) + wp.cross(vl, P)
             fl = al * m - wp.cross(hm, aa) + wp.cross(va, P)
-            f_ang[w, b] = fa
-            f_lin[w, b] = fl
+            scr.f_ang[w, b] = fa
+            scr.f_lin[w, b] = fl
 
         # 3. smooth ground contact (plane z = 0): explicit force, implicit velocity Jacobian
         for i in range(ncp):
-            b = cp_body[i]
-            R = wp.quat_to_matrix(x_rot[w, b])
-            xw = x_pos[w, b] + R * cp_local[i]
+            b = model.cp_body[i]
+            R = wp.quat_to_matrix(scr.x_rot[w, b])
+            xw = scr.x_pos[w, b] + R * model.cp_local[i]
             r = xw - p0
-            uc = v_lin[w, b] + wp.cross(v_ang[w, b], r)
-            depth = cp_radius[i] - xw[2]
-            fs = contact_ke * contact_width * softplus(depth / contact_width)
-            dfs = contact_ke * sigmoid(depth / contact_width)
+            uc = scr.v_lin[w, b] + wp.cross(scr.v_ang[w, b], r)
+            depth = model.cp_radius[i] - xw[2]
+            fs = model.contact_ke * model.contact_width * softplus(depth / model.contact_width)
+            dfs = model.contact_ke * sigmoid(depth / model.contact_width)
             beta = dtype(10.0)
-            gz = dtype(1.0) - uc[2] / contact_vd
+            gz = dtype(1.0) - uc[2] / model.contact_vd
             damp = softplus(beta * gz) / beta
             fn = fs * damp
             kn = dfs * damp
-            cn = fs * sigmoid(beta * gz) / contact_vd + h * kn
+            cn = fs * sigmoid(beta * gz) / model.contact_vd + model.h * kn
             ut = vec3(uc[0], uc[1], dtype(0.0))
-            ct = friction_mu * fn / wp.sqrt(wp.dot(ut, ut) + friction_eps * friction_eps)
-            # normal force predicted at the end of the step (-h kn u_z), friction with the current one
-            f = vec3(dtype(0.0), dtype(0.0), fn - h * kn * uc[2]) - ut * ct
-            cp_force[w, i] = f
+            ct = model.friction_mu * fn / wp.sqrt(wp.dot(ut, ut) + model.friction_eps * model.friction_eps)
+            # normal force predicted at the end of the step (-model.h kn u_z), friction with the current one
+            f = vec3(dtype(0.0), dtype(0.0), fn - model.h * kn * uc[2]) - ut * ct
+            scr.cp_force[w, i] = f
             # external force enters RNEA with a minus sign
-            f_ang[w, b] -= wp.cross(r, f)
-            f_lin[w, b] -= f
-            # contact "inertia" h * G^T C G with G = [-[r]x, I]
-            C = mat33(ct * h, dtype(0.0), dtype(0.0), dtype(0.0), ct * h, dtype(0.0), dtype(0.0), dtype(0.0), cn * h)
+            scr.f_ang[w, b] -= wp.cross(r, f)
+            scr.f_lin[w, b] -= f
+            # contact "inertia" model.h * G^T C G with G = [-[r]x, I]
+            C = mat33(ct * model.h, dtype(0.0), dtype(0.0), dtype(0.0), ct * model.h, dtype(0.0), dtype(0.0), dtype(0.0), cn * model.h)
             Sr = wp.skew(r)
-            c_ww[w, b] += -(Sr * C * Sr)
-            c_wv[w, b] += Sr * C
-            c_vv[w, b] += C
+            scr.c_ww[w, b] += -(Sr * C * Sr)
+            scr.c_wv[w, b] += Sr * C
+            scr.c_vv[w, b] += C
 
         # 4-5. accumulate composite inertia and forces from the leaves to the root
         for kk in range(nb - 1):
             b = nb - 1 - kk
-            p = body_parent[b]
-            c_ww[w, p] += c_ww[w, b]
-            c_wv[w, p] += c_wv[w, b]
-            c_vv[w, p] += c_vv[w, b]
-            f_ang[w, p] += f_ang[w, b]
-            f_lin[w, p] += f_lin[w, b]
+            p = model.body_parent[b]
+            scr.c_ww[w, p] += scr.c_ww[w, b]
+            scr.c_wv[w, p] += scr.c_wv[w, b]
+            scr.c_vv[w, p] += scr.c_vv[w, b]
+            scr.f_ang[w, p] += scr.f_ang[w, b]
+            scr.f_lin[w, p] += scr.f_lin[w, b]
 
         # mass matrix (CRBA, ancestor pairs only) and right-hand side
         for d in range(nv):
-            b = dof_body[d]
-            sa = s_ang[w, d]
-            sl = s_lin[w, d]
-            Fa = c_ww[w, b] * sa + c_wv[w, b] * sl
-            Fl = wp.transpose(c_wv[w, b]) * sa + c_vv[w, b] * sl
-            diag = wp.dot(sa, Fa) + wp.dot(sl, Fl) + dof_armature[d] + h * dof_damping[d]
-            bias = wp.dot(sa, f_ang[w, b]) + wp.dot(sl, f_lin[w, b])
-            force = tau_in[w, d] - bias - dof_damping[d] * qd_in[w, d]
+            b = model.dof_body[d]
+            sa = scr.s_ang[w, d]
+            sl = scr.s_lin[w, d]
+            Fa = scr.c_ww[w, b] * sa + scr.c_wv[w, b] * sl
+            Fl = wp.transpose(scr.c_wv[w, b]) * sa + scr.c_vv[w, b] * sl
+            diag = wp.dot(sa, Fa) + wp.dot(sl, Fl) + model.dof_armature[d] + model.h * model.dof_damping[d]
+            bias = wp.dot(sa, scr.f_ang[w, b]) + wp.dot(sl, scr.f_lin[w, b])
+            force = tau_in[w, d] - bias - model.dof_damping[d] * qd_in[w, d]
             if d >= 6:
                 qj = q_in[w, d + 1]
                 vj = qd_in[w, d]
-                j = dof_joint[d]
+                j = model.dof_joint[d]
                 if j >= 0:
-                    ke = dof_stiffness[d]
-                    kd = dof_drive_damping[d]
-                    tnom = ke * (target_in[w, d] - qj - h * vj) - kd * vj
-                    alpha = clamp_scale(tnom, strength_in[w, j] * joint_max_force[j])
+                    ke = model.dof_stiffness[d]
+                    kd = model.dof_drive_damping[d]
+                    tnom = ke * (target_in[w, d] - qj - model.h * vj) - kd * vj
+                    alpha = clamp_scale(tnom, strength_in[w, j] * model.joint_max_force[j])
                     force = force + alpha * tnom
-                    diag = diag + alpha * (h * kd + h * h * ke)
+                    diag = diag + alpha * (model.h * kd + model.h * model.h * ke)
                 # soft limits
-                elo = (dof_lower[d] - qj) / limit_width
-                ehi = (qj - dof_upper[d]) / limit_width
+                elo = (model.dof_lower[d] - qj) / model.limit_width
+                ehi = (qj - model.dof_upper[d]) / model.limit_width
                 slo = sigmoid(elo)
                 shi = sigmoid(ehi)
                 sl2 = slo + shi
-                force = force + limit_ke * limit_width * (softplus(elo) - softplus(ehi))
-                force = force - (limit_kd + h * limit_ke) * sl2 * vj
-                diag = diag + sl2 * (h * h * limit_ke + h * limit_kd)
-            hmat[w, d, d] = diag
-            rhs[w, d] = h * force
-            for t in range(dof_anc_start[d], dof_anc_start[d] + dof_anc_count[d]):
-                i = dof_anc[t]
-                hmat[w, d, i] = wp.dot(s_ang[w, i], Fa) + wp.dot(s_lin[w, i], Fl)
+                force = force + model.limit_ke * model.limit_width * (softplus(elo) - softplus(ehi))
+                force = force - (model.limit_kd + model.h * model.limit_ke) * sl2 * vj
+                diag = diag + sl2 * (model.h * model.h * model.limit_ke + model.h * model.limit_kd)
+            scr.hdiag[w, d] = diag
+            scr.rhs[w, d] = model.h * force
+            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
+                i = model.dof_anc[t]
+                scr.hoff[w, t] = wp.dot(scr.s_ang[w, i], Fa) + wp.dot(scr.s_lin[w, i], Fl)
 
         # 7. LTDL factorisation (Featherstone): H = L^T D L, L unit lower, tree sparse
         for kk in range(nv):
             k = nv - 1 - kk
-            dk = hmat[w, k, k]
-            dvec[w, k] = dk
-            a0 = dof_anc_start[k]
-            a1 = a0 + dof_anc_count[k]
+            dk = scr.hdiag[w, k]
+            scr.dvec[w, k] = dk
+            a0 = model.dof_anc_start[k]
+            a1 = a0 + model.dof_anc_count[k]
             for t in range(a0, a1):
-                i = dof_anc[t]
-                a = hmat[w, k, i] / dk
-                lmat[w, k, i] = a
-                hmat[w, i, i] -= a * hmat[w, k, i]
+                i = model.dof_anc[t]
+                a = scr.hoff[w, t] / dk
+                scr.lmat[w, t] = a
+                scr.hdiag[w, i] -= a * scr.hoff[w, t]
+                # the ancestors of i are the tail of k's list: pair (i, anc[t2]) sits at base + t2
+                base = model.dof_anc_start[i] - (t + 1)
                 for t2 in range(t + 1, a1):
-                    j = dof_anc[t2]
-                    hmat[w, i, j] -= a * hmat[w, k, j]
-        # solve L^T y = rhs (leaves to root)
+                    scr.hoff[w, base + t2] -= a * scr.hoff[w, t2]
+        # solve L^T y = scr.rhs (leaves to root)
         for d in range(nv):
-            yvec[w, d] = rhs[w, d]
+            scr.yvec[w, d] = scr.rhs[w, d]
         for kk in range(nv):
             k = nv - 1 - kk
-            yk = yvec[w, k]
-            for t in range(dof_anc_start[k], dof_anc_start[k] + dof_anc_count[k]):
-                i = dof_anc[t]
-                yvec[w, i] -= lmat[w, k, i] * yk
+            yk = scr.yvec[w, k]
+            for t in range(model.dof_anc_start[k], model.dof_anc_start[k] + model.dof_anc_count[k]):
+                i = model.dof_anc[t]
+                scr.yvec[w, i] -= scr.lmat[w, t] * yk
         for d in range(nv):
-            zvec[w, d] = yvec[w, d] / dvec[w, d]
+            scr.zvec[w, d] = scr.yvec[w, d] / scr.dvec[w, d]
         # solve L x = z (root to leaves)
         for d in range(nv):
-            dqd[w, d] = zvec[w, d]
-            for t in range(dof_anc_start[d], dof_anc_start[d] + dof_anc_count[d]):
-                i = dof_anc[t]
-                dqd[w, d] -= lmat[w, d, i] * dqd[w, i]
+            scr.dqd[w, d] = scr.zvec[w, d]
+            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
+                i = model.dof_anc[t]
+                scr.dqd[w, d] -= scr.lmat[w, t] * scr.dqd[w, i]
 
         # 8. integrate
         for d in range(nv):
-            qd_out[w, d] = qd_in[w, d] + dqd[w, d]
+            qd_out[w, d] = qd_in[w, d] + scr.dqd[w, d]
         vn = vec3(qd_out[w, 0], qd_out[w, 1], qd_out[w, 2])
         wn = vec3(qd_out[w, 3], qd_out[w, 4], qd_out[w, 5])
-        pn = p0 + vn * h
-        rn = quat_exp_local(r0, wn, h)
+        pn = p0 + vn * model.h
+        rn = quat_exp_local(r0, wn, model.h)
         q_out[w, 0] = pn[0]
         q_out[w, 1] = pn[1]
         q_out[w, 2] = pn[2]
@@ -361,9 +372,58 @@ def make_kernels(dtype):
         q_out[w, 5] = rn[2]
         q_out[w, 6] = rn[3]
         for d in range(6, nv):
-            q_out[w, d + 1] = q_in[w, d + 1] + h * qd_out[w, d]
+            q_out[w, d + 1] = q_in[w, d + 1] + model.h * qd_out[w, d]
+
+
+    @wp.kernel(module="unique")
+    def step_kernel(
+        model: ModelData,
+        q_in: wp.array2d(dtype=dtype),
+        qd_in: wp.array2d(dtype=dtype),
+        target_in: wp.array2d(dtype=dtype),
+        strength_in: wp.array2d(dtype=dtype),
+        tau_in: wp.array2d(dtype=dtype),
+        scr: ScratchData,
+        q_out: wp.array2d(dtype=dtype),
+        qd_out: wp.array2d(dtype=dtype),
+    ):
+        w = wp.tid()
+        substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr, q_out, qd_out)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def multi_step_kernel(
+        model: ModelData,
+        q_in: wp.array2d(dtype=dtype),
+        qd_in: wp.array2d(dtype=dtype),
+        target_in: wp.array2d(dtype=dtype),
+        strength_in: wp.array2d(dtype=dtype),
+        tau_in: wp.array2d(dtype=dtype),
+        scr: ScratchData,
+        q_out: wp.array2d(dtype=dtype),
+        qd_out: wp.array2d(dtype=dtype),
+        q_tmp: wp.array2d(dtype=dtype),
+        qd_tmp: wp.array2d(dtype=dtype),
+        substeps: int,
+    ):
+        """``substeps`` substeps with one control, not differentiable (one launch per control step)"""
+        w = wp.tid()
+        for i in range(q_in.shape[1]):
+            q_tmp[w, i] = q_in[w, i]
+        for i in range(qd_in.shape[1]):
+            qd_tmp[w, i] = qd_in[w, i]
+        for s in range(substeps):
+            if s % 2 == 0:
+                substep(w, model, q_tmp, qd_tmp, target_in, strength_in, tau_in, scr, q_out, qd_out)
+            else:
+                substep(w, model, q_out, qd_out, target_in, strength_in, tau_in, scr, q_tmp, qd_tmp)
+        if substeps % 2 == 0:
+            for i in range(q_in.shape[1]):
+                q_out[w, i] = q_tmp[w, i]
+            for i in range(qd_in.shape[1]):
+                qd_out[w, i] = qd_tmp[w, i]
 
     return SimpleNamespace(
-        dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel,
+        dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
+        ModelData=ModelData, ScratchData=ScratchData,
         softplus=softplus, sigmoid=sigmoid, quat_exp_local=quat_exp_local,
     )

@@ -165,6 +165,7 @@ class Model:
         self.dof_anc_start = arr(np.array(anc_start, dtype=np.int32), int)
         self.dof_anc_count = arr(np.array(anc_count, dtype=np.int32), int)
         self.dof_anc = arr(np.array(anc if anc else [0], dtype=np.int32), int)
+        self.dof_pair_count = len(anc)
         """ancestor dofs of each dof, nearest first, flattened"""
         self.joint_max_force = arr(art.joint_max_force.astype(nf) if art.joint_count else np.zeros(1, nf), self.dtype)
         """maximum drive torque per driven joint [N m], shape (nj,)"""
@@ -265,18 +266,23 @@ class Scratch:
         self.c_vv = z((W, nb), k.mat33)
         self.cp_force = z((W, ncp), k.vec3)
         """contact force per contact point (world) [N], shape (world_count, points)"""
-        self.hmat = z((W, nv, nv), model.dtype)
-        self.lmat = z((W, nv, nv), model.dtype)
+        npair = max(model.dof_pair_count, 1)
+        self.hdiag = z((W, nv), model.dtype)
+        """mass matrix diagonal (plus implicit terms), factorised in place"""
+        self.hoff = z((W, npair), model.dtype)
+        """mass matrix entries (dof, ancestor dof) in the order of Model.dof_anc"""
+        self.lmat = z((W, npair), model.dtype)
         self.dvec = z((W, nv), model.dtype)
         self.rhs = z((W, nv), model.dtype)
         self.yvec = z((W, nv), model.dtype)
         self.zvec = z((W, nv), model.dtype)
         self.dqd = z((W, nv), model.dtype)
 
-    def arrays(self) -> list:
-        return [self.x_pos, self.x_rot, self.s_ang, self.s_lin, self.v_ang, self.v_lin, self.a_ang,
-                self.a_lin, self.f_ang, self.f_lin, self.c_ww, self.c_wv, self.c_vv, self.cp_force,
-                self.hmat, self.lmat, self.dvec, self.rhs, self.yvec, self.zvec, self.dqd]
+        self.data = model.kernels.ScratchData()
+        """the launch struct holding these arrays"""
+        for name in ("x_pos", "x_rot", "s_ang", "s_lin", "v_ang", "v_lin", "a_ang", "a_lin", "f_ang", "f_lin",
+                     "c_ww", "c_wv", "c_vv", "cp_force", "hdiag", "hoff", "lmat", "dvec", "rhs", "yvec", "zvec", "dqd"):
+            setattr(self.data, name, getattr(self, name))
 
 
 class Simulator:
@@ -284,7 +290,8 @@ class Simulator:
 
     def __init__(self, model: Model):
         self.model = model
-        self._scratch: dict[tuple[int, bool], Scratch] = {}
+        self._scratch: dict = {}
+        self._model_structs: dict = {}
 
     def scratch(self, world_count: int, requires_grad: bool = False) -> Scratch:
         """a reusable scratch set (for steps that are not on a tape)"""
@@ -292,6 +299,31 @@ class Simulator:
         if key not in self._scratch:
             self._scratch[key] = Scratch(self.model, world_count, requires_grad)
         return self._scratch[key]
+
+    def _model_data(self, dt: float):
+        """the launch struct of the model for timestep dt (cached: a tape re-reads it on backward)"""
+        sd = self._model_structs.get(dt)
+        if sd is None:
+            m, o, T = self.model, self.model.options, self.model.dtype
+            sd = m.kernels.ModelData()
+            for name in ("body_parent", "body_pos", "body_quat", "body_mass", "body_com", "body_inertia_unit",
+                         "body_dof_start", "body_dof_count", "dof_body", "dof_axis", "dof_anchor", "dof_lower",
+                         "dof_upper", "dof_armature", "dof_damping", "dof_stiffness", "dof_drive_damping",
+                         "dof_joint", "dof_anc_start", "dof_anc_count", "dof_anc", "joint_max_force",
+                         "cp_body", "cp_local", "cp_radius"):
+                setattr(sd, name, getattr(m, name))
+            sd.gravity = m.kernels.vec3(*o.gravity)
+            sd.contact_ke = T(o.contact_stiffness)
+            sd.contact_width = T(o.contact_width)
+            sd.contact_vd = T(o.contact_damping_velocity)
+            sd.friction_mu = T(o.friction)
+            sd.friction_eps = T(o.friction_velocity)
+            sd.limit_ke = T(o.limit_stiffness)
+            sd.limit_kd = T(o.limit_damping)
+            sd.limit_width = T(o.limit_width)
+            sd.h = T(dt)
+            self._model_structs[dt] = sd
+        return sd
 
     def step(self, state_in: State, state_out: State, control: Control, dt: float,
              scratch: Scratch | None = None) -> Scratch:
@@ -304,22 +336,25 @@ class Simulator:
         W = state_in.world_count
         if scratch is None:
             scratch = self.scratch(W, state_in.q.requires_grad)
-        o = m.options
-        dt_ = m.dtype
         wp.launch(
             m.kernels.step, dim=W, device=m.device,
-            inputs=[
-                m.body_parent, m.body_pos, m.body_quat, m.body_mass, m.body_com, m.body_inertia_unit,
-                m.body_dof_start, m.body_dof_count, m.dof_body, m.dof_axis, m.dof_anchor, m.dof_lower,
-                m.dof_upper, m.dof_armature, m.dof_damping, m.dof_stiffness, m.dof_drive_damping,
-                m.dof_joint, m.dof_anc_start, m.dof_anc_count, m.dof_anc, m.joint_max_force,
-                m.cp_body, m.cp_local, m.cp_radius,
-                m.kernels.vec3(*o.gravity), dt_(o.contact_stiffness), dt_(o.contact_width),
-                dt_(o.contact_damping_velocity), dt_(o.friction), dt_(o.friction_velocity),
-                dt_(o.limit_stiffness), dt_(o.limit_damping), dt_(o.limit_width), dt_(dt),
-                state_in.q, state_in.qd, control.target, control.strength, control.tau,
-                *scratch.arrays(),
-            ],
+            inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength, control.tau,
+                    scratch.data],
             outputs=[state_out.q, state_out.qd],
         )
         return scratch
+
+    def simulate(self, state_in: State, state_out: State, control: Control, dt: float, substeps: int) -> None:
+        """``substeps`` substeps of ``dt`` with one control in one launch (not differentiable)."""
+        m = self.model
+        W = state_in.world_count
+        scratch = self.scratch(W, False)
+        key = ("tmp", W)
+        if key not in self._scratch:
+            self._scratch[key] = m.state(W, requires_grad=False)
+        tmp = self._scratch[key]
+        wp.launch(
+            m.kernels.multi_step, dim=W, device=m.device,
+            inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength, control.tau,
+                    scratch.data, state_out.q, state_out.qd, tmp.q, tmp.qd, int(substeps)],
+        )
