@@ -29,7 +29,7 @@ class SimOptions:
     """[m/s^2]"""
     contact_stiffness: float = 1.0e5
     """normal penalty stiffness per contact point [N/m]"""
-    contact_width: float = 1.0e-3
+    contact_width: float = 2.0e-4
     """softplus width of the normal force [m]: the force is smooth over about this depth"""
     contact_damping_velocity: float = 0.1
     """Hunt-Crossley velocity scale [m/s]: f_n = f_spring * (1 - v_z / v_d), smoothly >= 0"""

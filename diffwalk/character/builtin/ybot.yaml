@@ -3,8 +3,8 @@
 # Unity y -> -z, Unity z -> -x. Welded parts (spine2, shoulders, neck, hands, toes) have no
 # joint. Part names follow Mixamo's bones (mixamorig:Hips -> hips, Spine -> spine1, ...).
 #
-# Segment sizes (m): pelvis width 0.18, thigh 0.44, shin 0.43, ankle height 0.09, foot 0.16
-# (to the toe joint) + toe 0.08, three spine segments 0.10/0.12/0.14, neck 0.08, head
+# Segment sizes (m): pelvis width 0.18, thigh 0.44, shin 0.43, ankle height 0.09, foot 0.20
+# (heel 0.06 behind the ankle, 0.14 to the toe joint) + toe 0.08, three spine segments 0.10/0.12/0.14, neck 0.08, head
 # (capsule) radius 0.09 with top at 1.80, shoulder (clavicle) 0.14, upper arm 0.28,
 # forearm 0.26, hand box 0.18 long.
 name: ybot
@@ -107,7 +107,7 @@ parts:
     mass: 4
     pos: [0, 0, -0.43]
     joint: {y: [-20, 20], -z: [-20, 20], -x: [-20, 20]}
-    shape: {type: box, size: [0.18, 0.10, 0.07], center: [0.05, 0, -0.055]}
+    shape: {type: box, size: [0.20, 0.10, 0.07], center: [0.04, 0, -0.055]}
   - name: toe_l
     parent: foot_l
     mass: 1
@@ -130,7 +130,7 @@ parts:
     mass: 4
     pos: [0, 0, -0.43]
     joint: {y: [-20, 20], -z: [-20, 20], -x: [-20, 20]}
-    shape: {type: box, size: [0.18, 0.10, 0.07], center: [0.05, 0, -0.055]}
+    shape: {type: box, size: [0.20, 0.10, 0.07], center: [0.04, 0, -0.055]}
   - name: toe_r
     parent: foot_r
     mass: 1
