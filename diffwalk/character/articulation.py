@@ -5,11 +5,12 @@ A character file (YAML, MJCF) is parsed into a list of :class:`PartSpec`; :func:
 turns it into an immutable :class:`Articulation` of numpy arrays.
 
 Conventions (see DESIGN.md): SI units, Z-up, X forward, Y left, right-handed; quaternions in
-(x, y, z, w) order.  Bodies are ordered so that every parent comes before its children; body 0
-is the root and has a free joint.  Every other body has a chain of 0-3 hinge axes at its joint
-anchor; its frame is ``parent_frame * (body_pos, body_quat) * R(a1, q1) * R(a2, q2) * ...``
-where each rotation turns about its axis (in the body frame) through its anchor (in the body
-frame).  This is MuJoCo's convention for several hinge joints in one body.
+(x, y, z, w) order.  Bodies are in depth-first pre-order (children in file order), MuJoCo's body
+order, so every parent comes before its children; body 0 is the root and has a free joint.
+Every other body has a chain of 0-3 hinge axes at its joint anchor; its frame is
+``parent_frame * (body_pos, body_quat) * R(a1, q1) * R(a2, q2) * ...`` where each rotation
+turns about its axis (in the body frame) through its anchor (in the body frame).  This is
+MuJoCo's convention for several hinge joints in one body.
 
 Generalized coordinates ``q`` (nq = 7 + hinges): root position [m], root orientation
 quaternion (x, y, z, w), hinge angles [rad].  Generalized velocities ``qd`` (nv = 6 + hinges):
@@ -376,12 +377,6 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>")
         if p.name in by_name:
             raise CharacterError(f"{source}: parts.{p.name}: duplicate part name")
         by_name[p.name] = p
-    roots = [p for p in parts if p.parent is None]
-    if len(roots) != 1:
-        raise CharacterError(
-            f"{source}: expected exactly one root part (parent: null), found {len(roots)}"
-            + (f": {', '.join(p.name for p in roots)}" if roots else "")
-        )
     for p in parts:
         if p.parent is not None and p.parent not in by_name:
             raise CharacterError(
@@ -398,6 +393,10 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>")
                 )
             if np.linalg.norm(a.axis) < 1e-9:
                 raise CharacterError(f"{source}: parts.{p.name}.joint[{k}]: zero axis")
+        axis_names = [a.name or str(k) for k, a in enumerate(p.axes)]
+        for k, n in enumerate(axis_names):
+            if n in axis_names[:k]:
+                raise CharacterError(f"{source}: parts.{p.name}.joint[{k}]: duplicate axis name {n!r}")
         for k, g in enumerate(p.geoms):
             if g.shape not in SHAPES:
                 raise CharacterError(
@@ -406,24 +405,35 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>")
                 )
         if p.parent is None and p.axes:
             raise CharacterError(f"{source}: parts.{p.name}.joint: the root has a free joint; give no axes")
-    # cycles and topological order (depth-first, keeping file order among siblings)
-    order: list[PartSpec] = []
-    state: dict[str, int] = {}
-
-    def visit(p: PartSpec, chain: list[str]):
-        if state.get(p.name) == 2:
-            return
-        if state.get(p.name) == 1:
-            raise CharacterError(f"{source}: parts: cycle through {' -> '.join(chain + [p.name])}")
-        state[p.name] = 1
-        if p.parent is not None:
-            visit(by_name[p.parent], chain + [p.name])
-        state[p.name] = 2
-        order.append(p)
-
+    # cycles: following the parents from any part must end at a root
     for p in parts:
-        visit(p, [])
-    # children after parents, siblings in file order: order is a valid topological order
+        chain = [p.name]
+        while by_name[chain[-1]].parent is not None:
+            chain.append(by_name[chain[-1]].parent)
+            if chain[-1] in chain[:-1]:
+                cycle = chain[chain.index(chain[-1]):]
+                raise CharacterError(
+                    f"{source}: parts.{cycle[0]}.parent: cycle {' -> '.join(cycle)}"
+                )
+    roots = [p for p in parts if p.parent is None]
+    if len(roots) != 1:  # at least one: without cycles every chain ends at a root
+        raise CharacterError(
+            f"{source}: parts.{roots[1].name}.parent: a second root part (parent: null) besides "
+            f"{roots[0].name!r}; expected exactly one"
+        )
+    # depth-first pre-order from the root, children in file order: parents come before their
+    # children, and this is MuJoCo's body order for the same tree, so q and qd have the same
+    # layout as MuJoCo's qpos and qvel of the exported model
+    children: dict[str, list[PartSpec]] = {p.name: [] for p in parts}
+    for p in parts:
+        if p.parent is not None:
+            children[p.parent].append(p)
+    order: list[PartSpec] = []
+    stack = [roots[0]]
+    while stack:
+        p = stack.pop()
+        order.append(p)
+        stack.extend(reversed(children[p.name]))
     index = {p.name: i for i, p in enumerate(order)}
 
     nb = len(order)

@@ -1,11 +1,11 @@
-# The Mixamo "Y Bot" of the thesis (SPEC.md), 22 parts, 109 kg, sized as an adult of 1.8 m.
+# The Mixamo "Y Bot" of the thesis (SPEC.md), 22 parts, 109 kg, sized as an adult (head top 1.72 m).
 # Same frames and axis mapping as walker.yaml: Unity x -> y (legs, spine, head) or -y (arms),
 # Unity y -> -z, Unity z -> -x. Welded parts (spine2, shoulders, neck, hands, toes) have no
 # joint. Part names follow Mixamo's bones (mixamorig:Hips -> hips, Spine -> spine1, ...).
 #
 # Segment sizes (m): pelvis width 0.18, thigh 0.44, shin 0.43, ankle height 0.09, foot 0.20
 # (heel 0.06 behind the ankle, 0.14 to the toe joint) + toe 0.08, three spine segments 0.10/0.12/0.14, neck 0.08, head
-# (capsule) radius 0.09 with top at 1.80, shoulder (clavicle) 0.14, upper arm 0.28,
+# (capsule) radius 0.09 with top at 1.72, shoulder (clavicle) 0.14, upper arm 0.28,
 # forearm 0.26, hand box 0.18 long.
 name: ybot
 defaults:
