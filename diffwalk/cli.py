@@ -29,9 +29,7 @@ COMMANDS = {
 }
 
 
-class UsageError(Exception):
-    """Bad input from the user: printed as one line, exit status 2."""
-
+from .errors import UsageError
 
 def _user_error_types():
     types = [UsageError, FileNotFoundError]
@@ -45,6 +43,9 @@ def _user_error_types():
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warp as wp
+
+    wp.config.quiet = True  # keep stdout clean for --format json
     parser = argparse.ArgumentParser(prog="diffwalk", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     art = load_character(args.character)
     if args.mjcf:
-        from ..cli import UsageError
+        from ..errors import UsageError
         from .mjcf import export_mjcf
 
         try:
