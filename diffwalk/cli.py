@@ -45,7 +45,7 @@ def _user_error_types():
 def main(argv: list[str] | None = None) -> int:
     import warp as wp
 
-    wp.config.quiet = True  # keep stdout clean for --format json
+    wp.config.log_level = wp.LOG_WARNING  # keep stdout clean for --format json (no banner, no module-load lines)
     parser = argparse.ArgumentParser(prog="diffwalk", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

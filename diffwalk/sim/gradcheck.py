@@ -365,7 +365,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     t0 = time.perf_counter()
     results = default_cases(tuple(args.horizons), args.directions, args.seed)
     if args.stress_rollouts > 0:

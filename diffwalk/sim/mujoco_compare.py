@@ -182,7 +182,7 @@ def compare_contact(art: Articulation, scenario: str, seconds: float = 2.0, h: f
 def main() -> None:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     out = {}
     for name in ("walker", "ybot"):
         art = load_character(name)
