@@ -17,7 +17,7 @@ $(STAMP): setup.cfg pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/diffwalk demo --out runs/demo
+	$(BIN)/diffwalk demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -1,0 +1,33 @@
+"""Run directories: never overwrite another run silently; write files atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from .errors import UsageError
+
+
+def make_run_dir(out: str | os.PathLike | None, prefix: str, overwrite: bool = False) -> Path:
+    """``out``, or ``runs/<prefix>-<time>`` when None. An existing non-empty directory is an
+    error unless ``overwrite``."""
+    if out is None:
+        out = Path("runs") / f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}"
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{p}: exists and is not a directory")
+    if p.exists() and any(p.iterdir()) and not overwrite:
+        raise UsageError(f"{p}: directory exists and is not empty (use --overwrite to replace its files)")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def write_json(path: str | os.PathLike, obj) -> Path:
+    """write JSON to a temporary name and rename it into place"""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1) + "\n")
+    os.replace(tmp, path)
+    return path
