@@ -178,6 +178,9 @@ def test_unit_guess_rule():
     assert guess_units(170.0) == "cm"
     assert guess_units(1700.0) == "mm"
     assert guess_units(0.0) == "cm"
+    # the boundaries the docstring states: 6.7, 67 and 506 file units
+    assert [guess_units(h) for h in (6.6, 6.8, 66.0, 68.0, 500.0, 512.0)] == \
+        ["m", "cmu", "cmu", "cm", "cm", "mm"]
 
 
 @needs_shared
@@ -293,6 +296,11 @@ def test_syntax_details(tmp_path):
     assert np.allclose(world[:, 0], [[0, 0, 0.9]] * 2)
     assert np.allclose(world[:, 1], [[0, 0, 1.0]] * 2)  # Z-rotation of the file turns about +X
     assert np.allclose(clip.local_rot[0, 1], Rotation.from_rotvec([np.pi / 2, 0, 0]).as_quat())
+    # a leaf joint without End Site is written without one and reads back the same
+    out = tmp_path / "out.bvh"
+    write_bvh(clip, out)
+    assert "End Site" not in out.read_text()
+    assert_same_motion(clip, read_bvh(out))
 
 
 def test_position_channels_replace_offset_components(tmp_path):
@@ -306,3 +314,43 @@ def test_position_channels_replace_offset_components(tmp_path):
     world_file = clip.world_positions()[0] @ m / 0.01
     assert np.allclose(world_file, [[5, 100, 7], [25, 102, 10], [25, 106, 10]])
     assert clip.joint_names == ("a", "b", "b_end") and list(clip.end_sites) == [0, 0, 1]
+
+
+@needs_shared
+@pytest.mark.parametrize("kind", BROKEN_KINDS)
+def test_inspect_reports_broken_variants_in_one_line(kind, tmp_path, capsys):
+    from diffwalk.cli import main
+
+    source = SHARED / "cmu_maxfriendly_bvh11" / "131_03.bvh"
+    text, _, words = make_broken(kind, source.read_text())
+    broken = tmp_path / source.name
+    broken.write_text(text)
+    assert main(["inspect", str(broken), "--format", "json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and len(captured.err.splitlines()) == 1
+    assert "Traceback" not in captured.err
+    assert f"{broken}:" in captured.err and words in captured.err
+
+
+@needs_shared
+def test_walkers_and_runners_face_where_they_go():
+    """Axes, handedness and left/right survive reading: the facing from the hips agrees with the
+    direction of travel in every plain walk and run of MANIFEST.md."""
+    from diffwalk.motion import canonical_joints, read
+    from diffwalk.motion.summary import facing
+
+    plain = {path: row for path, row in manifest_rows().items()
+             if re.search(r"\b(walk|run)\b", row[9]) and "stylised" not in row[9]}
+    assert len(plain) >= 10
+    for path, row in plain.items():
+        clip = read(SHARED / path)
+        world = clip.world_positions()
+        joints = canonical_joints(clip.joint_names)
+        pelvis = world[:, clip.joint_index(joints["hips"]), :2]
+        window = int(0.5 * clip.fps)  # travel direction over half a second
+        travel = pelvis[window:] - pelvis[:-window]
+        direction = np.arctan2(travel[:, 1], travel[:, 0])
+        heading = facing(clip, world, joints)[:-window]
+        assert np.mean(np.cos(direction - heading)) > 0.9, path
+        if "turn left" in row[9]:  # a left turn turns counter-clockwise seen from above
+            assert np.degrees(np.unwrap(heading)[-1] - heading[0]) > 45.0, path

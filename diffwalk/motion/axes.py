@@ -42,5 +42,5 @@ def file_to_world(frame: str) -> np.ndarray:
     try:
         return np.array(_FILE_TO_WORLD[frame])
     except KeyError:
-        raise ValueError(f"unknown file frame {frame!r}; expected one of {', '.join(FILE_FRAMES)}") \
-            from None
+        raise ValueError(f"unknown file frame {frame!r}; expected one of "
+                         f"{', '.join(FILE_FRAMES)}") from None

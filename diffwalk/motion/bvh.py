@@ -5,9 +5,6 @@ any joint (position channels replace the OFFSET components they name, on the roo
 other joint), End Sites, any frame time, Windows line ends, braces anywhere on a line.
 Lengths are converted to metres and axes to diffwalk's Z-up world (:mod:`diffwalk.motion.axes`).
 
-Both guesses measure the skeleton without its root joint: some files (Bandai Namco's) keep
-the root on the floor while the body walks away from it.
-
 Units (``units=``): ``"auto"`` (the default), a name in :data:`UNITS` or a number (metres per
 file unit).  The guess: the skeleton height ``h`` in file units (the largest vertical extent of
 the joints over all frames, End Sites included) is compared with an adult's 1.6 m, and the unit
@@ -17,6 +14,9 @@ otherwise millimetres.  Inches are never guessed (too close to centimetres); pas
 
 Up axis (``up=``): ``"auto"`` (the default), ``"y"`` or ``"z"``.  The guess: the axis, Y or Z
 of the file, along which the skeleton is taller in the median frame; Y when they tie.
+
+Both guesses measure the skeleton without its root joint: some files (Bandai Namco's) keep
+the root on the floor while the body walks away from it.
 
 Broken files raise :class:`~diffwalk.motion.errors.MotionError` with ``path:line: what was
 expected``.
@@ -49,6 +49,7 @@ TYPICAL_HEIGHT_M = 1.6
 _CHANNELS = {"xposition": ("pos", 0), "yposition": ("pos", 1), "zposition": ("pos", 2),
              "xrotation": ("rot", "X"), "yrotation": ("rot", "Y"), "zrotation": ("rot", "Z")}
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
+_NAME = re.compile(r"[^\s{}]+")
 _POSITION_TOLERANCE_M = 1e-9
 _POSITION_RESOLUTION_M = 1e-8
 _ANGLE_DECIMALS = 6
@@ -81,7 +82,7 @@ def guess_units(height: float) -> str:
     return min(GUESSED_UNITS, key=lambda u: abs(math.log(height * UNITS[u] / TYPICAL_HEIGHT_M)))
 
 
-def units_scale(units: str | float, where: str) -> float:
+def _units_scale(units: str | float, where: str) -> float:
     """Metres per unit for a unit name or number (also a number written as text)."""
     if isinstance(units, str):
         if units in UNITS:
@@ -124,7 +125,8 @@ class _Tokens:
     def next(self, expected: str) -> tuple[str, int]:
         while not self.pending:
             if self.next_line >= len(self.lines):
-                raise self.error(len(self.lines), f"unexpected end of file, expected {expected}")
+                raise self.error(max(len(self.lines), 1),
+                                 f"unexpected end of file, expected {expected}")
             self.pending.extend((t, self.next_line + 1)
                                 for t in _TOKEN.findall(self.lines[self.next_line]))
             self.next_line += 1
@@ -215,7 +217,8 @@ def _parse_frames(tok: _Tokens, count: int, count_line: int, channel_count: int)
                 if line.strip()]
     for k, (line, values) in enumerate(numbered):
         if k == count:
-            raise tok.error(line, f"more frame lines than the {count} declared on line {count_line}")
+            raise tok.error(line, f"more frame lines than the {count} declared on line "
+                                  f"{count_line}")
         if len(values) != channel_count:
             ends = k == len(numbered) - 1 and len(numbered) <= count
             hint = f"; the file ends in frame {k + 1} of {count} (truncated?)" if ends else ""
@@ -225,8 +228,6 @@ def _parse_frames(tok: _Tokens, count: int, count_line: int, channel_count: int)
         last = numbered[-1][0] if numbered else tok.next_line
         raise tok.error(last, f"the file ends after {len(numbered)} of the {count} frames "
                               f"declared on line {count_line} (truncated?)")
-    if channel_count == 0:
-        return np.zeros((count, 0))
     try:
         data = np.array([values for _, values in numbered], dtype=float)
     except ValueError:
@@ -254,7 +255,7 @@ def read_bvh(path: str | os.PathLike, *, units: str | float = "auto", up: str = 
     path = Path(path)
     where = str(path)
     if units != "auto":
-        scale = units_scale(units, where)
+        scale = _units_scale(units, where)
     if up not in ("auto", "y", "z"):
         raise MotionError(f"{where}: up must be auto, y or z, got {up!r}")
     tok = _Tokens(_read_lines(path), where)
@@ -288,6 +289,8 @@ def read_bvh(path: str | os.PathLike, *, units: str | float = "auto", up: str = 
     if tok.pending:
         raise tok.error(line, f"unexpected {tok.pending[0][0]!r} after the frame time")
     channel_count = sum(len(n.channels) for n in nodes)
+    if channel_count == 0:
+        raise tok.error(nodes[0].line, "the hierarchy declares no channels, so it has no motion")
     data = _parse_frames(tok, count, count_line, channel_count)
 
     used = {n.name for n in nodes if not n.end_site}
@@ -360,7 +363,7 @@ def write_bvh(clip: Clip, path: str | os.PathLike, *, units: str | float = "cm",
     """
     path = Path(path)
     where = str(path)
-    scale = units_scale(units, where)
+    scale = _units_scale(units, where)
     order = rotation_order.upper()
     if sorted(order) != ["X", "Y", "Z"]:
         raise MotionError(f"{where}: rotation_order must be a permutation of XYZ, "
@@ -368,7 +371,7 @@ def write_bvh(clip: Clip, path: str | os.PathLike, *, units: str | float = "cm",
     if up not in ("y", "z"):
         raise MotionError(f"{where}: up must be y or z, got {up!r}")
     for name in clip.joint_names:
-        if not name or _TOKEN.fullmatch(name) is None or name in "{}":
+        if _NAME.fullmatch(name) is None:
             raise MotionError(f"{where}: joint name {name!r} cannot be written to BVH "
                               f"(it must be one word without braces)")
     m = file_to_world(up)

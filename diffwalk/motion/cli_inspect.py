@@ -78,7 +78,8 @@ def _tree(report: dict) -> list[str]:
     lines = []
 
     def walk(joint: dict, depth: int) -> None:
-        lines.append(f"    {'  ' * depth}{joint['name']}{' (end site)' if joint['end_site'] else ''}")
+        end = " (end site)" if joint["end_site"] else ""
+        lines.append(f"    {'  ' * depth}{joint['name']}{end}")
         for child in children.get(joint["name"], []):
             walk(child, depth + 1)
 

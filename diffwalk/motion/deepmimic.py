@@ -146,46 +146,37 @@ def read_deepmimic(path: str | os.PathLike) -> Clip:
         raise MotionError(f"{where}:{line_of(bad)}: frame {bad + 1} lasts {dts[bad]} s; frame "
                           f"durations must be positive and equal (only the last may differ)")
 
-    m = file_to_world("deepmimic")
-    nf, nj = len(table), len(HUMANOID3D_JOINTS)
     names = [name for name, _, _, _ in HUMANOID3D_JOINTS]
     parents = [parent for _, parent, _, _ in HUMANOID3D_JOINTS]
     offsets = [attach for _, _, _, attach in HUMANOID3D_JOINTS]
-    rot = np.zeros((nf, nj, 4))
+    for parent, offset in HUMANOID3D_END_SITES:
+        names.append(end_site_name(parent, set(names)))
+        parents.append(names.index(parent))
+        offsets.append(offset)
+    end_sites = np.arange(len(names)) >= len(HUMANOID3D_JOINTS)
+
+    nf = len(table)
+    rot = np.zeros((nf, len(names), 4))
     rot[..., 3] = 1.0
     pos = np.repeat(np.array(offsets)[None], nf, axis=0)
     column = 1
     for j, (name, _, kind, _) in enumerate(HUMANOID3D_JOINTS):
-        if kind == "none":
-            pos[:, j] = table[:, column:column + 3]
-            wxyz = table[:, column + 3:column + 7]
-        elif kind == "spherical":
-            wxyz = table[:, column:column + 4]
-        elif kind == "revolute":
-            rot[:, j] = quat_from_axis_angle("Z", table[:, column])
-        if kind in ("none", "spherical"):
-            norm = np.linalg.norm(wxyz, axis=-1)
+        values = table[:, column:column + _DOFS[kind]]
+        column += _DOFS[kind]
+        if kind == "revolute":
+            rot[:, j] = quat_from_axis_angle("Z", values[:, 0])
+        elif kind in ("none", "spherical"):
+            if kind == "none":
+                pos[:, j], values = values[:, :3], values[:, 3:]
+            norm = np.linalg.norm(values, axis=-1)
             if np.any(norm < 1e-6):
                 bad = int(np.argmax(norm < 1e-6))
                 raise MotionError(f"{where}:{line_of(bad)}: frame {bad + 1}: the quaternion of "
                                   f"joint {name!r} is zero")
-            rot[:, j] = quat_normalize(wxyz[:, [1, 2, 3, 0]])
-        column += _DOFS[kind]
+            rot[:, j] = quat_normalize(values[:, [1, 2, 3, 0]])  # (w, x, y, z) -> (x, y, z, w)
 
-    used = set(names)
-    end_sites = [False] * nj
-    for parent, offset in HUMANOID3D_END_SITES:
-        name = end_site_name(parent, used)
-        used.add(name)
-        names.append(name)
-        parents.append(names.index(parent))
-        offsets.append(offset)
-        end_sites.append(True)
-    n_end = len(HUMANOID3D_END_SITES)
-    rot = np.concatenate([rot, np.tile([0.0, 0.0, 0.0, 1.0], (nf, n_end, 1))], axis=1)
-    end_offsets = np.array([offset for _, offset in HUMANOID3D_END_SITES])
-    pos = np.concatenate([pos, np.repeat(end_offsets[None], nf, axis=0)], axis=1)
+    m = file_to_world("deepmimic")
     return Clip(joint_names=tuple(names), parents=np.array(parents),
                 offsets=np.array(offsets) @ m.T, local_rot=quat_change_basis(rot, m),
                 local_pos=pos @ m.T, fps=1.0 / float(dts[0]), source=where, units_scale=1.0,
-                up_axis="y", end_sites=np.array(end_sites))
+                up_axis="y", end_sites=end_sites)

@@ -43,7 +43,7 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 
 def quat_from_axis_angle(axis: str, angle: np.ndarray) -> np.ndarray:
-    """Rotation by ``angle`` [rad] (any shape) about the principal axis ``"X"``, ``"Y"`` or ``"Z"``."""
+    """Rotation by ``angle`` [rad] (any shape) about the axis ``"X"``, ``"Y"`` or ``"Z"``."""
     angle = np.asarray(angle, dtype=float)
     q = np.zeros(angle.shape + (4,))
     q[..., AXIS_INDEX[axis]] = np.sin(0.5 * angle)
