@@ -1,0 +1,5 @@
+"""Trajectory optimization: the simulator's dynamics in CasADi (``dynamics``)."""
+
+from .dynamics import CasadiDynamics
+
+__all__ = ["CasadiDynamics"]
