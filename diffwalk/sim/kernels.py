@@ -146,28 +146,21 @@ def make_kernels(dtype):
         dqd: wp.array2d(dtype=dtype)
 
     @wp.func
-    def substep(
+    def stage_kinematics(
         w: int,
         model: ModelData,
         q_in: wp.array2d(dtype=dtype),
         qd_in: wp.array2d(dtype=dtype),
-        target_in: wp.array2d(dtype=dtype),
-        strength_in: wp.array2d(dtype=dtype),
-        tau_in: wp.array2d(dtype=dtype),
         scr: ScratchData,
-        q_out: wp.array2d(dtype=dtype),
-        qd_out: wp.array2d(dtype=dtype),
     ):
-        """one substep of world w: (q_in, qd_in) -> (q_out, qd_out)"""
+        """kinematics, motion subspaces, velocities, velocity-product accelerations"""
         nb = model.body_parent.shape[0]
-        nv = model.dof_body.shape[0]
-        ncp = model.cp_body.shape[0]
         zero3 = vec3(dtype(0.0), dtype(0.0), dtype(0.0))
-
         p0 = vec3(q_in[w, 0], q_in[w, 1], q_in[w, 2])
         r0 = wp.normalize(quat(q_in[w, 3], q_in[w, 4], q_in[w, 5], q_in[w, 6]))
         v0 = vec3(qd_in[w, 0], qd_in[w, 1], qd_in[w, 2])
         w0 = wp.quat_rotate(r0, vec3(qd_in[w, 3], qd_in[w, 4], qd_in[w, 5]))
+
 
         # 1-2. kinematics, motion subspaces, velocities, velocity-product accelerations
         scr.x_pos[w, 0] = p0
@@ -223,6 +216,25 @@ def make_kernels(dtype):
             scr.a_ang[w, b] = aa
             scr.a_lin[w, b] = al
 
+
+    @wp.func
+    def stage_dynamics(
+        w: int,
+        model: ModelData,
+        q_in: wp.array2d(dtype=dtype),
+        qd_in: wp.array2d(dtype=dtype),
+        target_in: wp.array2d(dtype=dtype),
+        strength_in: wp.array2d(dtype=dtype),
+        tau_in: wp.array2d(dtype=dtype),
+        scr: ScratchData,
+    ):
+        """body inertias and RNEA body forces, contact, composite inertias, mass matrix (CRBA), right-hand side"""
+        nb = model.body_parent.shape[0]
+        nv = model.dof_body.shape[0]
+        ncp = model.cp_body.shape[0]
+        zero3 = vec3(dtype(0.0), dtype(0.0), dtype(0.0))
+        p0 = vec3(q_in[w, 0], q_in[w, 1], q_in[w, 2])
+
         # composite-inertia init: body spatial inertia about p0 in world axes
         for b in range(nb):
             m = model.body_mass[b]
@@ -251,11 +263,16 @@ def make_kernels(dtype):
             b = model.cp_body[i]
             R = wp.quat_to_matrix(scr.x_rot[w, b])
             xw = scr.x_pos[w, b] + R * model.cp_local[i]
+            depth = model.cp_radius[i] - xw[2]
+            if depth < -dtype(25.0) * model.contact_width:
+                # farther than 25 softplus widths: the force is below 1e-10 of k * width
+                scr.cp_force[w, i] = zero3
+                continue
             r = xw - p0
             uc = scr.v_lin[w, b] + wp.cross(scr.v_ang[w, b], r)
-            depth = model.cp_radius[i] - xw[2]
-            fs = model.contact_ke * model.contact_width * softplus(depth / model.contact_width)
-            dfs = model.contact_ke * sigmoid(depth / model.contact_width)
+            x = depth / model.contact_width
+            fs = model.contact_ke * model.contact_width * softplus(x)
+            dfs = model.contact_ke * sigmoid(x)
             beta = dtype(10.0)
             gz = dtype(1.0) - uc[2] / model.contact_vd
             damp = softplus(beta * gz) / beta
@@ -264,17 +281,19 @@ def make_kernels(dtype):
             cn = fs * sigmoid(beta * gz) / model.contact_vd + model.h * kn
             ut = vec3(uc[0], uc[1], dtype(0.0))
             ct = model.friction_mu * fn / wp.sqrt(wp.dot(ut, ut) + model.friction_eps * model.friction_eps)
-            # normal force predicted at the end of the step (-model.h kn u_z), friction with the current one
+            # normal force predicted at the end of the step (-h kn u_z), friction with the current one
             f = vec3(dtype(0.0), dtype(0.0), fn - model.h * kn * uc[2]) - ut * ct
             scr.cp_force[w, i] = f
             # external force enters RNEA with a minus sign
             scr.f_ang[w, b] -= wp.cross(r, f)
             scr.f_lin[w, b] -= f
-            # contact "inertia" model.h * G^T C G with G = [-[r]x, I]
-            C = mat33(ct * model.h, dtype(0.0), dtype(0.0), dtype(0.0), ct * model.h, dtype(0.0), dtype(0.0), dtype(0.0), cn * model.h)
+            # contact "inertia" h * G^T C G with G = [-[r]x, I], C = diag(ct, ct, cn) * h
+            ch = ct * model.h
+            C = mat33(ch, dtype(0.0), dtype(0.0), dtype(0.0), ch, dtype(0.0), dtype(0.0), dtype(0.0), cn * model.h)
             Sr = wp.skew(r)
-            scr.c_ww[w, b] += -(Sr * C * Sr)
-            scr.c_wv[w, b] += Sr * C
+            SrC = Sr * C
+            scr.c_ww[w, b] -= SrC * Sr
+            scr.c_wv[w, b] += SrC
             scr.c_vv[w, b] += C
 
         # 4-5. accumulate composite inertia and forces from the leaves to the root
@@ -323,6 +342,14 @@ def make_kernels(dtype):
                 i = model.dof_anc[t]
                 scr.hoff[w, t] = wp.dot(scr.s_ang[w, i], Fa) + wp.dot(scr.s_lin[w, i], Fl)
 
+    @wp.func
+    def stage_solve(
+        w: int,
+        model: ModelData,
+        scr: ScratchData,
+    ):
+        """LTDL factorisation of the (implicit) mass matrix in place, solve for the velocity change"""
+        nv = model.dof_body.shape[0]
         # 7. LTDL factorisation (Featherstone): H = L^T D L, L unit lower, tree sparse
         for kk in range(nv):
             k = nv - 1 - kk
@@ -357,6 +384,21 @@ def make_kernels(dtype):
                 i = model.dof_anc[t]
                 scr.dqd[w, d] -= scr.lmat[w, t] * scr.dqd[w, i]
 
+
+    @wp.func
+    def stage_integrate(
+        w: int,
+        model: ModelData,
+        q_in: wp.array2d(dtype=dtype),
+        qd_in: wp.array2d(dtype=dtype),
+        scr: ScratchData,
+        q_out: wp.array2d(dtype=dtype),
+        qd_out: wp.array2d(dtype=dtype),
+    ):
+        """semi-implicit Euler with the new velocities; the root quaternion by the exponential map"""
+        nv = model.dof_body.shape[0]
+        p0 = vec3(q_in[w, 0], q_in[w, 1], q_in[w, 2])
+        r0 = wp.normalize(quat(q_in[w, 3], q_in[w, 4], q_in[w, 5], q_in[w, 6]))
         # 8. integrate
         for d in range(nv):
             qd_out[w, d] = qd_in[w, d] + scr.dqd[w, d]
@@ -374,8 +416,26 @@ def make_kernels(dtype):
         for d in range(6, nv):
             q_out[w, d + 1] = q_in[w, d + 1] + model.h * qd_out[w, d]
 
+    @wp.func
+    def substep(
+        w: int,
+        model: ModelData,
+        q_in: wp.array2d(dtype=dtype),
+        qd_in: wp.array2d(dtype=dtype),
+        target_in: wp.array2d(dtype=dtype),
+        strength_in: wp.array2d(dtype=dtype),
+        tau_in: wp.array2d(dtype=dtype),
+        scr: ScratchData,
+        q_out: wp.array2d(dtype=dtype),
+        qd_out: wp.array2d(dtype=dtype),
+    ):
+        """one substep of world w: (q_in, qd_in) -> (q_out, qd_out)"""
+        stage_kinematics(w, model, q_in, qd_in, scr)
+        stage_dynamics(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr)
+        stage_solve(w, model, scr)
+        stage_integrate(w, model, q_in, qd_in, scr, q_out, qd_out)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"optimization_level": 3})
     def step_kernel(
         model: ModelData,
         q_in: wp.array2d(dtype=dtype),
@@ -390,7 +450,63 @@ def make_kernels(dtype):
         w = wp.tid()
         substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr, q_out, qd_out)
 
-    @wp.kernel(enable_backward=False, module="unique")
+    @wp.kernel(module="unique", module_options={"optimization_level": 3})
+    def kinematics_kernel(model: ModelData, q_in: wp.array2d(dtype=dtype), qd_in: wp.array2d(dtype=dtype),
+                          scr: ScratchData):
+        stage_kinematics(wp.tid(), model, q_in, qd_in, scr)
+
+    @wp.kernel(module="unique", module_options={"optimization_level": 3})
+    def dynamics_kernel(model: ModelData, q_in: wp.array2d(dtype=dtype), qd_in: wp.array2d(dtype=dtype),
+                        target_in: wp.array2d(dtype=dtype), strength_in: wp.array2d(dtype=dtype),
+                        tau_in: wp.array2d(dtype=dtype), scr: ScratchData):
+        stage_dynamics(wp.tid(), model, q_in, qd_in, target_in, strength_in, tau_in, scr)
+
+    @wp.kernel(enable_backward=False, module="unique", module_options={"optimization_level": 3})
+    def solve_kernel(model: ModelData, scr: ScratchData):
+        """stage_solve alone; its adjoint is solve_adjoint_kernel (registered on the tape by hand)"""
+        stage_solve(wp.tid(), model, scr)
+
+    @wp.kernel(enable_backward=False, module="unique", module_options={"optimization_level": 3})
+    def solve_adjoint_kernel(
+        model: ModelData,
+        scr: ScratchData,
+        adj_dqd: wp.array2d(dtype=dtype),
+        adj_rhs: wp.array2d(dtype=dtype),
+        adj_hdiag: wp.array2d(dtype=dtype),
+        adj_hoff: wp.array2d(dtype=dtype),
+        ybuf: wp.array2d(dtype=dtype),
+    ):
+        """adjoint of x = H^-1 b with H = L^T D L: y = H^-1 adj_x, adj_b += y, adj_H -= y x^T
+        (symmetric: an off-diagonal pair gets both products)"""
+        w = wp.tid()
+        nv = model.dof_body.shape[0]
+        for d in range(nv):
+            ybuf[w, d] = adj_dqd[w, d]
+        for kk in range(nv):
+            k = nv - 1 - kk
+            yk = ybuf[w, k]
+            for t in range(model.dof_anc_start[k], model.dof_anc_start[k] + model.dof_anc_count[k]):
+                ybuf[w, model.dof_anc[t]] -= scr.lmat[w, t] * yk
+        for d in range(nv):
+            ybuf[w, d] = ybuf[w, d] / scr.dvec[w, d]
+        for d in range(nv):
+            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
+                ybuf[w, d] -= scr.lmat[w, t] * ybuf[w, model.dof_anc[t]]
+        for d in range(nv):
+            xd = scr.dqd[w, d]
+            yd = ybuf[w, d]
+            adj_rhs[w, d] += yd
+            adj_hdiag[w, d] -= yd * xd
+            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
+                i = model.dof_anc[t]
+                adj_hoff[w, t] -= yd * scr.dqd[w, i] + ybuf[w, i] * xd
+
+    @wp.kernel(module="unique", module_options={"optimization_level": 3})
+    def integrate_kernel(model: ModelData, q_in: wp.array2d(dtype=dtype), qd_in: wp.array2d(dtype=dtype),
+                         scr: ScratchData, q_out: wp.array2d(dtype=dtype), qd_out: wp.array2d(dtype=dtype)):
+        stage_integrate(wp.tid(), model, q_in, qd_in, scr, q_out, qd_out)
+
+    @wp.kernel(enable_backward=False, module="unique", module_options={"optimization_level": 3})
     def multi_step_kernel(
         model: ModelData,
         q_in: wp.array2d(dtype=dtype),
@@ -424,6 +540,8 @@ def make_kernels(dtype):
 
     return SimpleNamespace(
         dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
+        kinematics=kinematics_kernel, dynamics=dynamics_kernel, solve=solve_kernel,
+        solve_adjoint=solve_adjoint_kernel, integrate=integrate_kernel,
         ModelData=ModelData, ScratchData=ScratchData,
         softplus=softplus, sigmoid=sigmoid, quat_exp_local=quat_exp_local,
     )

@@ -283,6 +283,50 @@ class Scratch:
         for name in ("x_pos", "x_rot", "s_ang", "s_lin", "v_ang", "v_lin", "a_ang", "a_lin", "f_ang", "f_lin",
                      "c_ww", "c_wv", "c_vv", "cp_force", "hdiag", "hoff", "lmat", "dvec", "rhs", "yvec", "zvec", "dqd"):
             setattr(self.data, name, getattr(self, name))
+        if requires_grad:
+            self.data_adjoint = _adjoint_struct(model.kernels.ScratchData, self.data)
+            _PREBUILT_ADJOINTS[id(self.data)] = self.data_adjoint
+
+    def __del__(self):
+        _PREBUILT_ADJOINTS.pop(id(getattr(self, "data", None)), None)
+
+
+class Tape(wp.Tape):
+    """``wp.Tape`` that reuses the adjoint of a launch struct instead of rebuilding it at every
+    recorded launch (the Model's and each Scratch's struct hold dozens of arrays). Gradients are
+    the same as with ``wp.Tape``; the backward pass of a rollout is several times cheaper in Python."""
+
+    def get_adjoint(self, a):
+        if wp._src.types.is_struct(a):
+            adj = self.gradients.get(a)
+            if adj is None:
+                adj = _PREBUILT_ADJOINTS.get(id(a))
+                if adj is not None:
+                    self.gradients[a] = adj
+            if adj is not None:
+                return adj
+        return super().get_adjoint(a)
+
+
+_PREBUILT_ADJOINTS: dict = {}
+"""id(launch struct) -> its adjoint struct, built once by the owner of the struct"""
+
+
+def _adjoint_struct(struct_type, src):
+    """the adjoint of a launch struct: the same fields with each array's .grad"""
+    adj = struct_type()
+    for name in src._cls.vars:
+        v = getattr(src, name)
+        if isinstance(v, wp.array):
+            setattr(adj, name, v.grad)
+    return adj
+
+
+def _active_tape():
+    """the wp.Tape being recorded, if any"""
+    from warp._src.context import runtime
+
+    return getattr(runtime, "tape", None)
 
 
 class Simulator:
@@ -336,13 +380,36 @@ class Simulator:
         W = state_in.world_count
         if scratch is None:
             scratch = self.scratch(W, state_in.q.requires_grad)
-        wp.launch(
-            m.kernels.step, dim=W, device=m.device,
-            inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength, control.tau,
-                    scratch.data],
-            outputs=[state_out.q, state_out.qd],
-        )
+        md = self._model_data(dt)
+        tape = _active_tape()
+        if tape is None:
+            wp.launch(m.kernels.step, dim=W, device=m.device,
+                      inputs=[md, state_in.q, state_in.qd, control.target, control.strength, control.tau, scratch.data],
+                      outputs=[state_out.q, state_out.qd])
+            return scratch
+        # on a tape: the stages as separate launches, the linear solve with a hand-written adjoint
+        k = m.kernels
+        wp.launch(k.kinematics, dim=W, device=m.device, inputs=[md, state_in.q, state_in.qd, scratch.data])
+        wp.launch(k.dynamics, dim=W, device=m.device,
+                  inputs=[md, state_in.q, state_in.qd, control.target, control.strength, control.tau, scratch.data])
+        wp.launch(k.solve, dim=W, device=m.device, inputs=[md, scratch.data], record_tape=False)
+        ybuf = self._ybuf(W)
+
+        def solve_adjoint(md=md, scratch=scratch, W=W):
+            wp.launch(k.solve_adjoint, dim=W, device=m.device,
+                      inputs=[md, scratch.data, scratch.dqd.grad, scratch.rhs.grad, scratch.hdiag.grad,
+                              scratch.hoff.grad, ybuf])
+
+        tape.record_func(backward=solve_adjoint, arrays=[scratch.dqd, scratch.rhs, scratch.hdiag, scratch.hoff])
+        wp.launch(k.integrate, dim=W, device=m.device, inputs=[md, state_in.q, state_in.qd, scratch.data],
+                  outputs=[state_out.q, state_out.qd])
         return scratch
+
+    def _ybuf(self, W: int):
+        key = ("ybuf", W)
+        if key not in self._scratch:
+            self._scratch[key] = wp.zeros((W, self.model.dof_count), dtype=self.model.dtype, device=self.model.device)
+        return self._scratch[key]
 
     def simulate(self, state_in: State, state_out: State, control: Control, dt: float, substeps: int) -> None:
         """``substeps`` substeps of ``dt`` with one control in one launch (not differentiable)."""
