@@ -31,7 +31,7 @@ import numpy as np
 import warp as wp
 
 from ..character import load_character
-from .model import Model, Scratch, Simulator
+from .model import Model, Scratch, Simulator, Tape
 from .rollout import PHYSICS_HZ, Rollout
 
 SUBSTEPS = 8
@@ -148,7 +148,7 @@ class Problem:
         """analytic gradients of every loss w.r.t. every group: {group: (M, *shape)}, NaN count"""
         m = self.model
         r = Rollout(self.sim, 1, self.horizon, SUBSTEPS, self.dt, requires_grad=True)
-        tape = wp.Tape()
+        tape = Tape()
         with tape:
             self.losses(self.base, r)
         loss = self._last_loss
@@ -248,7 +248,7 @@ def substep_case(model: Model, q0: np.ndarray, qd0: np.ndarray, target: np.ndarr
         return s_in, s_out, c
 
     x0 = np.concatenate([q0, qd0, target, np.ones(nj), art.body_mass])
-    tape = wp.Tape()
+    tape = Tape()
     with tape:
         s_in, s_out, c = forward(x0, True)
     rows = []
@@ -309,7 +309,7 @@ def stress(character: str = "walker", rollouts: int = 1000, steps: int = 60, bat
             a = rng.uniform(-1, 1, size=(W, art.dof_count))
             c.target.assign((lo + (a + 1) / 2 * (hi - lo)).astype(np.float32))
             c.strength.assign(rng.uniform(0, 1, size=(W, max(art.joint_count, 1))).astype(np.float32))
-        tape = wp.Tape()
+        tape = Tape()
         with tape:
             r.run()
         qf = r.final.q.numpy()

@@ -25,9 +25,35 @@ needs to replay dynamic loops correctly.
 
 
 import functools
+import inspect
+import linecache
+import textwrap
 from types import SimpleNamespace
 
 import warp as wp
+
+_OPTIONS = {"optimization_level": 3}
+
+
+def _inline_kernel(func, namespace: dict, dtype):
+    """A kernel whose body is ``func``'s body with ``w = wp.tid()``; ``func(w, *args)`` is a
+    wp.func of the same module. Built from the function's source text."""
+    src = textwrap.dedent(inspect.getsource(func.func))
+    lines = src.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("def "))
+    end = next(i for i, ln in enumerate(lines) if ln.rstrip().endswith("):") and i >= start)
+    header = "\n".join(lines[start:end + 1])
+    header = header.replace("(\n    w: int,\n", "(\n", 1)
+    if "w: int" in header:
+        raise ValueError(f"{func.key}: expected 'w: int' as the first parameter")
+    name = f"{func.func.__name__}_kernel"
+    header = header.replace(f"def {func.func.__name__}(", f"def {name}(", 1)
+    body = "\n".join(lines[end + 1:])
+    text = header + "\n    w = wp.tid()\n" + body + "\n"
+    filename = f"<diffwalk {name} {dtype.__name__}>"
+    linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
+    exec(compile(text, filename, "exec"), namespace)
+    return wp.kernel(namespace[name], module="unique", module_options=_OPTIONS)
 
 
 @functools.cache
@@ -435,7 +461,7 @@ def make_kernels(dtype):
         stage_solve(w, model, scr)
         stage_integrate(w, model, q_in, qd_in, scr, q_out, qd_out)
 
-    @wp.kernel(module="unique", module_options={"optimization_level": 3})
+    @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def step_kernel(
         model: ModelData,
         q_in: wp.array2d(dtype=dtype),
@@ -450,23 +476,20 @@ def make_kernels(dtype):
         w = wp.tid()
         substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr, q_out, qd_out)
 
-    @wp.kernel(module="unique", module_options={"optimization_level": 3})
-    def kinematics_kernel(model: ModelData, q_in: wp.array2d(dtype=dtype), qd_in: wp.array2d(dtype=dtype),
-                          scr: ScratchData):
-        stage_kinematics(wp.tid(), model, q_in, qd_in, scr)
+    # the differentiable stages as kernels with the stage's body inlined (a kernel calling a
+    # wp.func replays the function's forward once more in its adjoint: inlining saves ~35 %)
+    ns = dict(wp=wp, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, ModelData=ModelData, ScratchData=ScratchData,
+              softplus=softplus, sigmoid=sigmoid, clamp_scale=clamp_scale, quat_exp_local=quat_exp_local)
+    kinematics_kernel = _inline_kernel(stage_kinematics, ns, dtype)
+    dynamics_kernel = _inline_kernel(stage_dynamics, ns, dtype)
+    integrate_kernel = _inline_kernel(stage_integrate, ns, dtype)
 
-    @wp.kernel(module="unique", module_options={"optimization_level": 3})
-    def dynamics_kernel(model: ModelData, q_in: wp.array2d(dtype=dtype), qd_in: wp.array2d(dtype=dtype),
-                        target_in: wp.array2d(dtype=dtype), strength_in: wp.array2d(dtype=dtype),
-                        tau_in: wp.array2d(dtype=dtype), scr: ScratchData):
-        stage_dynamics(wp.tid(), model, q_in, qd_in, target_in, strength_in, tau_in, scr)
-
-    @wp.kernel(enable_backward=False, module="unique", module_options={"optimization_level": 3})
+    @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def solve_kernel(model: ModelData, scr: ScratchData):
         """stage_solve alone; its adjoint is solve_adjoint_kernel (registered on the tape by hand)"""
         stage_solve(wp.tid(), model, scr)
 
-    @wp.kernel(enable_backward=False, module="unique", module_options={"optimization_level": 3})
+    @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def solve_adjoint_kernel(
         model: ModelData,
         scr: ScratchData,
@@ -501,12 +524,7 @@ def make_kernels(dtype):
                 i = model.dof_anc[t]
                 adj_hoff[w, t] -= yd * scr.dqd[w, i] + ybuf[w, i] * xd
 
-    @wp.kernel(module="unique", module_options={"optimization_level": 3})
-    def integrate_kernel(model: ModelData, q_in: wp.array2d(dtype=dtype), qd_in: wp.array2d(dtype=dtype),
-                         scr: ScratchData, q_out: wp.array2d(dtype=dtype), qd_out: wp.array2d(dtype=dtype)):
-        stage_integrate(wp.tid(), model, q_in, qd_in, scr, q_out, qd_out)
-
-    @wp.kernel(enable_backward=False, module="unique", module_options={"optimization_level": 3})
+    @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def multi_step_kernel(
         model: ModelData,
         q_in: wp.array2d(dtype=dtype),

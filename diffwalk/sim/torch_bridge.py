@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from .model import Control, Model, Scratch, Simulator, State
+from .model import Control, Model, Scratch, Simulator, State, Tape
 
 
 class _ControlStep(torch.autograd.Function):
@@ -32,7 +32,7 @@ class _ControlStep(torch.autograd.Function):
         wp.copy(control.tau, wp.from_torch(tau.detach().contiguous()))
         h = sim.dt / sim.substeps
         if rg:
-            tape = wp.Tape()
+            tape = Tape()
             with tape:
                 for s in range(sim.substeps):
                     sim.sim.step(states[s], states[s + 1], control, h, Scratch(m, W, True))
