@@ -136,10 +136,10 @@ class WarpBench:
     """The Warp paths of one scenario: ``simulate_timer`` and ``grad_timer`` give closures that
     time one repeat (arrays allocated and filled outside the timing)."""
 
-    def __init__(self, art, device: str):
+    def __init__(self, art, device: str, layout: str | None = None):
         from .sim import Model, Simulator
 
-        self.model = Model(art, dtype="float32", device=device, requires_grad=False)
+        self.model = Model(art, dtype="float32", device=device, requires_grad=False, layout=layout)
         self.sim = Simulator(self.model)
         self.device = self.model.device
         self.last_simulate_q = None
@@ -183,7 +183,7 @@ class WarpBench:
 
     def simulate_contacts(self, worlds: int) -> float:
         """mean count per world of contact points pressing with > CONTACT_FORCE_MIN at the last substep"""
-        f = self.sim.scratch(worlds, False).cp_force.numpy()[..., 2]  # normal forces [N]
+        f = self.sim.scratch(worlds, False).contact_forces()[..., 2]  # normal forces [N]
         return float(np.mean(np.sum(f > CONTACT_FORCE_MIN, axis=1)))
 
     def grad_timer(self, sc: Scenario):

@@ -50,15 +50,64 @@ def _inline_kernel(func, namespace: dict, dtype):
     header = header.replace(f"def {func.func.__name__}(", f"def {name}(", 1)
     body = "\n".join(lines[end + 1:])
     text = header + "\n    w = wp.tid()\n" + body + "\n"
-    filename = f"<diffwalk {name} {dtype.__name__}>"
+    filename = f"<diffwalk {name} {dtype.__name__} {id(func)}>"
     linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
     exec(compile(text, filename, "exec"), namespace)
     return wp.kernel(namespace[name], module="unique", module_options=_OPTIONS)
 
 
+LAYOUTS = ("world_major", "world_minor")
+"""Scratch layouts: ``world_major`` arrays are (world, item) — each world's data contiguous,
+best for the CPU, where one thread runs one world after another; ``world_minor`` arrays are
+(item, world) — neighbouring worlds' data contiguous, so that a GPU warp's loads coalesce."""
+
+_WORLD_MINOR_NAMES = r"(?:scr\.\w+|ybuf|adj_dqd|adj_rhs|adj_hdiag|adj_hoff)"
+
+
+def _to_world_minor(src: str) -> str:
+    """rewrite ``scr.x[w, i]`` (and the solve adjoint's buffers) as ``scr.x[i, w]``"""
+    import re
+
+    out, pos = [], 0
+    for m in re.finditer(_WORLD_MINOR_NAMES + r"\[w, ", src):
+        if m.start() < pos:
+            continue
+        depth, j = 1, m.end()
+        while depth:
+            depth += {"[": 1, "]": -1}.get(src[j], 0)
+            j += 1
+        rest = src[m.end():j - 1]
+        out.append(src[pos:m.start()])
+        out.append(src[m.start():m.end() - 3] + _to_world_minor(rest) + ", w]")
+        pos = j
+    out.append(src[pos:])
+    return "".join(out)
+
+
 @functools.cache
-def make_kernels(dtype):
-    """Kernels and vector types for ``dtype`` (``wp.float32`` or ``wp.float64``)."""
+def make_kernels(dtype, layout: str = "world_major"):
+    """Kernels and vector types for ``dtype`` (``wp.float32`` or ``wp.float64``) and a scratch
+    layout (``LAYOUTS``)."""
+    if layout == "world_minor":
+        return _world_minor_factory()(dtype, layout)
+    if layout != "world_major":
+        raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    return _make_kernels(dtype, layout)
+
+
+@functools.cache
+def _world_minor_factory():
+    """_make_kernels with every scratch index transposed, compiled from its own source"""
+    src = textwrap.dedent(inspect.getsource(_make_kernels))
+    text = _to_world_minor(src).replace("def _make_kernels(", "def _make_kernels_world_minor(", 1)
+    filename = "<diffwalk kernels world_minor>"
+    linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
+    ns = dict(globals())
+    exec(compile(text, filename, "exec"), ns)
+    return ns["_make_kernels_world_minor"]
+
+
+def _make_kernels(dtype, layout: str):
     vec3 = wp.types.vector(3, dtype)
     quat = wp.types.quaternion(dtype)
     mat33 = wp.types.matrix((3, 3), dtype)
@@ -557,7 +606,7 @@ def make_kernels(dtype):
                 qd_out[w, i] = qd_tmp[w, i]
 
     return SimpleNamespace(
-        dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
+        layout=layout, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
         kinematics=kinematics_kernel, dynamics=dynamics_kernel, solve=solve_kernel,
         solve_adjoint=solve_adjoint_kernel, integrate=integrate_kernel,
         ModelData=ModelData, ScratchData=ScratchData,

@@ -100,7 +100,7 @@ class Model:
     """
 
     def __init__(self, art: Articulation, *, options: SimOptions | None = None, dtype: str = "float32",
-                 device: str | None = None, requires_grad: bool = False):
+                 device: str | None = None, requires_grad: bool = False, layout: str | None = None):
         if dtype not in DTYPES:
             raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
         self.articulation = art
@@ -109,7 +109,9 @@ class Model:
         self.dtype = DTYPES[dtype]
         self.device = wp.get_device(device)
         self.requires_grad = requires_grad
-        self.kernels = make_kernels(self.dtype)
+        self.layout = layout or ("world_minor" if self.device.is_cuda else "world_major")
+        """scratch layout (see kernels.LAYOUTS): world_minor on GPUs, world_major on the CPU"""
+        self.kernels = make_kernels(self.dtype, self.layout)
         k = self.kernels
         nf = np.float64 if dtype == "float64" else np.float32
         dev = self.device
@@ -246,7 +248,11 @@ class Scratch:
         nb, nv, ncp = model.body_count, model.dof_count, max(model.contact_point_count, 1)
         dev = model.device
 
+        minor = model.layout == "world_minor"
+
         def z(shape, dt):
+            if minor:  # (item, world): neighbouring worlds contiguous
+                shape = tuple(shape[1:]) + (shape[0],)
             return wp.zeros(shape, dtype=dt, device=dev, requires_grad=requires_grad)
 
         W = world_count
@@ -290,6 +296,11 @@ class Scratch:
     def __del__(self):
         _PREBUILT_ADJOINTS.pop(id(getattr(self, "data", None)), None)
 
+    def contact_forces(self) -> np.ndarray:
+        """contact force per world and contact point (world frame) [N], shape (W, points, 3)"""
+        f = self.cp_force.numpy()
+        return f if f.shape[0] == self.world_count else np.swapaxes(f, 0, 1)
+
 
 class Tape(wp.Tape):
     """``wp.Tape`` that reuses the adjoint of a launch struct instead of rebuilding it at every
@@ -332,8 +343,10 @@ def _active_tape():
 class Simulator:
     """Steps a Model. ``step`` is one substep; ``control_step`` holds a control for several."""
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, block_dim: int = 256):
         self.model = model
+        self.block_dim = block_dim
+        """threads per block of the launches on a GPU (one thread simulates one world)"""
         self._scratch: dict = {}
         self._model_structs: dict = {}
 
@@ -408,7 +421,8 @@ class Simulator:
     def _ybuf(self, W: int):
         key = ("ybuf", W)
         if key not in self._scratch:
-            self._scratch[key] = wp.zeros((W, self.model.dof_count), dtype=self.model.dtype, device=self.model.device)
+            shape = (W, self.model.dof_count) if self.model.layout == "world_major" else (self.model.dof_count, W)
+            self._scratch[key] = wp.zeros(shape, dtype=self.model.dtype, device=self.model.device)
         return self._scratch[key]
 
     def simulate(self, state_in: State, state_out: State, control: Control, dt: float, substeps: int) -> None:
@@ -421,7 +435,7 @@ class Simulator:
             self._scratch[key] = m.state(W, requires_grad=False)
         tmp = self._scratch[key]
         wp.launch(
-            m.kernels.multi_step, dim=W, device=m.device,
+            m.kernels.multi_step, dim=W, device=m.device, block_dim=self.block_dim,
             inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength, control.tau,
                     scratch.data, state_out.q, state_out.qd, tmp.q, tmp.qd, int(substeps)],
         )
