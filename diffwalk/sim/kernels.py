@@ -1,6 +1,7 @@
-"""Warp kernels of the simulator, generated once per scalar type (float32, float64).
+"""Warp kernels of the simulator, generated once per scalar type (float32, float64) and
+scratch layout (world-major for the CPU, world-minor for GPUs).
 
-One thread simulates one world. A substep is one kernel launch doing, in order:
+One thread simulates one world. A substep does, in order:
 
 1. forward kinematics of the hinge chains and the motion subspace of every dof,
 2. body velocities and velocity-product accelerations,
@@ -17,10 +18,19 @@ Spatial vectors are (angular, linear) pairs expressed in world axes at the root'
 ``p0`` (an inertial frame momentarily coincident with it), which keeps float32 accurate far
 from the world origin.
 
+The stages are wp.funcs (``stage_kinematics`` 1-2, ``stage_dynamics`` 3-6, ``stage_solve`` 7,
+``stage_integrate`` 8). Off a tape, ``step_kernel`` runs them in one launch and
+``multi_step_kernel`` runs several substeps in one launch. On a tape each stage is its own
+kernel with the stage's body inlined (a kernel calling a wp.func replays the function's
+forward once more in its adjoint), and the solve has a hand-written adjoint
+(``solve_adjoint_kernel``: one more solve with the factors and an outer product) instead of
+Warp's replay of the factorisation.
+
 Differentiability: every intermediate is written once to a scratch array (or initialised
-once and then only accumulated with atomic adds) before it is read, and loops over bodies
-and dofs run over index ranges, never over mutated locals. That is what Warp's reverse mode
-needs to replay dynamic loops correctly.
+once and then only accumulated with atomic adds) before it is read, within one kernel — an
+array stored by one kernel and accumulated by another breaks Warp's adjoint — and loops over
+bodies and dofs run over index ranges, never over mutated locals. That is what Warp's reverse
+mode needs to replay dynamic loops correctly.
 """
 
 

@@ -341,7 +341,8 @@ def _active_tape():
 
 
 class Simulator:
-    """Steps a Model. ``step`` is one substep; ``control_step`` holds a control for several."""
+    """Steps a Model: ``step`` is one substep (differentiable on a tape); ``simulate`` runs
+    several substeps with one control in one launch (forward only)."""
 
     def __init__(self, model: Model, block_dim: int = 256):
         self.model = model
