@@ -1,15 +1,22 @@
 """Skeleton naming conventions and their maps to diffwalk's canonical joints.
 
 A retargeter needs to know which joint of a clip is the left thigh.  Every known convention
-has a map in ``mocap/maps/<convention>.yaml``: for each canonical joint in
-:data:`CANONICAL_JOINTS`, the joint names to try in that convention, first match wins (or
-``null`` where the convention has no such joint).  A convention is detected from a clip's joint
-names by the share of its canonical joints that it finds.
+has a map in ``diffwalk/motion/maps/<convention>.yaml`` (installed with the package): for each
+canonical joint in :data:`CANONICAL_JOINTS`, the joint names to try in that convention, first
+match wins (or ``null`` where the convention has no such joint).  A convention is detected from
+a clip's joint names by the share of its canonical joints that it finds.
+
+User maps (:func:`read_map_file`) have the same format, may leave canonical joints out, and
+may add ``parts:`` (canonical joint -> bodypart of the character, for characters whose parts
+are not named canonically).  They live in a project's ``mocap/maps/`` (:func:`user_map_files`:
+``./mocap/maps`` and the source tree's ``mocap/maps``), where retargeting finds them
+automatically, or are given explicitly (``diffwalk retarget --map FILE``).
 """
 
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
@@ -27,8 +34,11 @@ CANONICAL_JOINTS = (
 CONVENTIONS = ("cmu", "mixamo", "bandai_namco", "motionbuilder", "cmu_asf", "deepmimic")
 """known conventions, in the order that breaks ties; detection may also answer ``"unknown"``"""
 
-MAPS_DIR = Path(__file__).resolve().parents[2] / "mocap" / "maps"
-"""where the convention maps live"""
+MAPS_DIR = Path(__file__).resolve().parent / "maps"
+"""where the built-in convention maps live (package data)"""
+
+PROJECT_MAPS_DIR = Path(__file__).resolve().parents[2] / "mocap" / "maps"
+"""the source tree's user maps (``mocap/maps``), searched besides ``./mocap/maps``"""
 
 MIN_SHARE = 0.75
 """share of a convention's canonical joints a clip must have for the convention to be detected"""
@@ -98,3 +108,120 @@ def canonical_joints(joint_names: Iterable[str], convention: str | None = None) 
     if convention == "unknown":
         return {}
     return _resolve(convention_map(convention), present)
+
+
+# ------------------------------------------------------------------------------ user maps
+
+_USER_KEYS = {"convention", "description", "joints", "parts"}
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """A joint map: canonical joint -> the clip joint names to try, first match wins."""
+
+    name: str
+    """the convention's name (a built-in convention or a user map's ``convention``)"""
+    joints: dict[str, tuple[str, ...]]
+    """canonical joint -> candidate clip joint names (empty: none)"""
+    parts: dict[str, str] = field(default_factory=dict)
+    """canonical joint -> the character's bodypart (user maps only; empty: canonical names)"""
+    source: str = ""
+    """the map file"""
+
+    def resolve(self, joint_names: Iterable[str]) -> dict[str, str]:
+        """canonical joint -> the clip joint it maps to, for those the clip has"""
+        return _resolve(self.joints, set(joint_names))
+
+    def share(self, joint_names: Iterable[str]) -> float:
+        """share of this map's canonical joints that a skeleton has"""
+        wanted = sum(1 for names in self.joints.values() if names)
+        return len(self.resolve(joint_names)) / wanted if wanted else 0.0
+
+
+def builtin_map(convention: str) -> JointMap:
+    """The built-in map of ``convention`` as a :class:`JointMap`."""
+    return JointMap(convention, convention_map(convention), {}, str(MAPS_DIR / f"{convention}.yaml"))
+
+
+def read_map_file(path) -> JointMap:
+    """Read a user joint map (YAML).  Format::
+
+        convention: my_rig                # a name for messages and reports
+        description: what skeletons it is for
+        joints:                           # canonical joint -> clip joint name(s), or null
+          hips: pelvis
+          thigh_l: [l_thigh, LeftThigh]   # first match wins
+          ...                             # canonical joints left out map to nothing
+        parts:                            # optional: canonical joint -> character bodypart
+          thigh_l: left_upper_leg
+
+    Canonical joints: see :data:`CANONICAL_JOINTS`.  Errors name the file and the key.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise MotionError(f"{path}: cannot read the joint map: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise MotionError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise MotionError(f"{path}: a joint map is a mapping with the keys "
+                          f"{', '.join(sorted(_USER_KEYS))}")
+    unknown = sorted(set(map(str, data)) - _USER_KEYS)
+    if unknown:
+        raise MotionError(f"{path}: unknown key(s) {', '.join(unknown)}; known keys: "
+                          f"{', '.join(sorted(_USER_KEYS))}")
+    if "joints" not in data or not isinstance(data["joints"], dict) or not data["joints"]:
+        raise MotionError(f"{path}: joints: expected a mapping canonical joint -> clip joint "
+                          f"name(s); canonical joints: {', '.join(CANONICAL_JOINTS)}")
+    name = data.get("convention", path.stem)
+    if not isinstance(name, str) or not name:
+        raise MotionError(f"{path}: convention: expected a name")
+    joints = {}
+    for canonical, names in data["joints"].items():
+        if canonical not in CANONICAL_JOINTS:
+            raise MotionError(f"{path}: joints.{canonical}: not a canonical joint; canonical "
+                              f"joints: {', '.join(CANONICAL_JOINTS)}")
+        names = [] if names is None else [names] if isinstance(names, str) else names
+        if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+            raise MotionError(f"{path}: joints.{canonical}: expected null, a joint name or a "
+                              f"list of joint names")
+        joints[canonical] = tuple(names)
+    for canonical in CANONICAL_JOINTS:
+        joints.setdefault(canonical, ())
+    parts = data.get("parts") or {}
+    if not isinstance(parts, dict):
+        raise MotionError(f"{path}: parts: expected a mapping canonical joint -> bodypart name")
+    for canonical, part in parts.items():
+        if canonical not in CANONICAL_JOINTS:
+            raise MotionError(f"{path}: parts.{canonical}: not a canonical joint; canonical "
+                              f"joints: {', '.join(CANONICAL_JOINTS)}")
+        if not isinstance(part, str) or not part:
+            raise MotionError(f"{path}: parts.{canonical}: expected a bodypart name")
+    return JointMap(name, {c: joints[c] for c in CANONICAL_JOINTS}, dict(parts), str(path))
+
+
+def user_map_files() -> list[Path]:
+    """The user maps of the project: ``*.yaml`` in ``./mocap/maps`` and in the source tree's
+    ``mocap/maps`` (each file once)."""
+    seen, files = set(), []
+    for folder in (Path.cwd() / "mocap" / "maps", PROJECT_MAPS_DIR):
+        if folder.is_dir():
+            for path in sorted(folder.glob("*.yaml")):
+                key = path.resolve()
+                if key not in seen:
+                    seen.add(key)
+                    files.append(path)
+    return files
+
+
+def detect_map(joint_names: Iterable[str], *, user_maps: bool = True) -> JointMap | None:
+    """The map, built-in or a user map in the project's ``mocap/maps``, whose canonical joints a
+    skeleton has the largest share of (at least :data:`MIN_SHARE`); built-ins win ties.
+    None when none reaches that share."""
+    present = set(joint_names)
+    candidates = [builtin_map(c) for c in CONVENTIONS]
+    if user_maps:
+        candidates += [read_map_file(p) for p in user_map_files()]
+    best = max(candidates, key=lambda m: m.share(present))  # max keeps the first of ties
+    return best if best.share(present) >= MIN_SHARE else None

@@ -4,7 +4,9 @@
 # origin at the joint. The thesis' (Unity's) joint axes map to ours as: Unity x (lateral,
 # flexion) -> y for the legs, spine and head (positive bends the knee and tips the head
 # down), -y for the arms (positive raises the arm forward and flexes the elbow);
-# Unity y -> -z; Unity z -> -x. Limits are the thesis' in degrees.
+# Unity y -> -z (twist/turn) for the spine, chest and head, but for the two-axis hips and
+# shoulders the second axis is the swing that a walk needs, abduction: x on the left, -x on
+# the right (positive moves the limb outwards); Unity z -> -x. Limits are the thesis' in degrees.
 #
 # Segment sizes (m): pelvis width 0.18 (hip joints at +-0.09), thigh 0.44, shin 0.44,
 # ankle height 0.08, foot 0.24 x 0.10 x 0.06, spine 0.20, chest 0.24, neck 0.05,
@@ -43,7 +45,7 @@ parts:
     parent: chest
     mass: 4
     pos: [0, 0.20, 0.18]
-    joint: {-y: [-60, 120], -z: [-100, 100]}
+    joint: {-y: [-60, 120], x: [-100, 100]}
     shape: {type: capsule, radius: 0.045, from: [0, 0, -0.04], to: [0, 0, -0.25]}
   - name: forearm_l
     parent: upper_arm_l
@@ -60,7 +62,7 @@ parts:
     parent: chest
     mass: 4
     pos: [0, -0.20, 0.18]
-    joint: {-y: [-60, 120], -z: [-100, 100]}
+    joint: {-y: [-60, 120], -x: [-100, 100]}
     shape: {type: capsule, radius: 0.045, from: [0, 0, -0.04], to: [0, 0, -0.25]}
   - name: forearm_r
     parent: upper_arm_r
@@ -77,7 +79,7 @@ parts:
     parent: hips
     mass: 14
     pos: [0, 0.09, -0.02]
-    joint: {y: [-90, 60], -z: [-40, 40]}
+    joint: {y: [-90, 60], x: [-40, 40]}
     shape: {type: capsule, radius: 0.07, from: [0, 0, -0.06], to: [0, 0, -0.38]}
   - name: shin_l
     parent: thigh_l
@@ -95,7 +97,7 @@ parts:
     parent: hips
     mass: 14
     pos: [0, -0.09, -0.02]
-    joint: {y: [-90, 60], -z: [-40, 40]}
+    joint: {y: [-90, 60], -x: [-40, 40]}
     shape: {type: capsule, radius: 0.07, from: [0, 0, -0.06], to: [0, 0, -0.38]}
   - name: shin_r
     parent: thigh_r

@@ -1,6 +1,6 @@
 # The Mixamo "Y Bot" of the thesis (SPEC.md), 22 parts, 109 kg, sized as an adult (head top 1.72 m).
 # Same frames and axis mapping as walker.yaml: Unity x -> y (legs, spine, head) or -y (arms),
-# Unity y -> -z, Unity z -> -x. Welded parts (spine2, shoulders, neck, hands, toes) have no
+# Unity y -> -z (spine, head) or abduction x / -x (hips, shoulders), Unity z -> -x. Welded parts (spine2, shoulders, neck, hands, toes) have no
 # joint. Part names follow Mixamo's bones (mixamorig:Hips -> hips, Spine -> spine1, ...).
 #
 # Segment sizes (m): pelvis width 0.18, thigh 0.44, shin 0.43, ankle height 0.09, foot 0.20
@@ -55,7 +55,7 @@ parts:
     parent: shoulder_l
     mass: 4
     pos: [0, 0.14, 0]
-    joint: {-y: [-60, 120], -z: [-100, 100]}
+    joint: {-y: [-60, 120], x: [-100, 100]}
     shape: {type: capsule, radius: 0.045, from: [0, 0, -0.04], to: [0, 0, -0.24]}
   - name: forearm_l
     parent: upper_arm_l
@@ -77,7 +77,7 @@ parts:
     parent: shoulder_r
     mass: 4
     pos: [0, -0.14, 0]
-    joint: {-y: [-60, 120], -z: [-100, 100]}
+    joint: {-y: [-60, 120], -x: [-100, 100]}
     shape: {type: capsule, radius: 0.045, from: [0, 0, -0.04], to: [0, 0, -0.24]}
   - name: forearm_r
     parent: upper_arm_r
@@ -94,7 +94,7 @@ parts:
     parent: hips
     mass: 14
     pos: [0, 0.09, -0.02]
-    joint: {y: [-90, 60], -z: [-40, 40]}
+    joint: {y: [-90, 60], x: [-40, 40]}
     shape: {type: capsule, radius: 0.07, from: [0, 0, -0.06], to: [0, 0, -0.38]}
   - name: shin_l
     parent: thigh_l
@@ -117,7 +117,7 @@ parts:
     parent: hips
     mass: 14
     pos: [0, -0.09, -0.02]
-    joint: {y: [-90, 60], -z: [-40, 40]}
+    joint: {y: [-90, 60], -x: [-40, 40]}
     shape: {type: capsule, radius: 0.07, from: [0, 0, -0.06], to: [0, 0, -0.38]}
   - name: shin_r
     parent: thigh_r
