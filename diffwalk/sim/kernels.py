@@ -71,7 +71,7 @@ LAYOUTS = ("world_major", "world_minor")
 best for the CPU, where one thread runs one world after another; ``world_minor`` arrays are
 (item, world) — neighbouring worlds' data contiguous, so that a GPU warp's loads coalesce."""
 
-_WORLD_MINOR_NAMES = r"(?:scr\.\w+|ybuf|adj_dqd|adj_rhs|adj_hdiag|adj_hoff)"
+_WORLD_MINOR_NAMES = r"(?:scr\.\w+|xvec|ybuf|adj_dqd|adj_rhs|adj_hdiag|adj_hoff)"
 
 
 def _to_world_minor(src: str) -> str:
@@ -226,8 +226,6 @@ def _make_kernels(dtype, layout: str):
         lmat: wp.array2d(dtype=dtype)
         dvec: wp.array2d(dtype=dtype)
         rhs: wp.array2d(dtype=dtype)
-        yvec: wp.array2d(dtype=dtype)
-        zvec: wp.array2d(dtype=dtype)
         dqd: wp.array2d(dtype=dtype)
 
     @wp.func
@@ -428,6 +426,24 @@ def _make_kernels(dtype, layout: str):
                 scr.hoff[w, t] = wp.dot(scr.s_ang[w, i], Fa) + wp.dot(scr.s_lin[w, i], Fl)
 
     @wp.func
+    def ltdl_solve(w: int, model: ModelData, scr: ScratchData, xvec: wp.array2d(dtype=dtype)):
+        """x <- H^-1 x in place with the factors of stage_solve (H = L^T D L); not for Warp's
+        autodiff (the solve's adjoint is solve_adjoint_kernel)"""
+        nv = model.dof_body.shape[0]
+        # L^T y = x (leaves to root)
+        for kk in range(nv):
+            k = nv - 1 - kk
+            yk = xvec[w, k]
+            for t in range(model.dof_anc_start[k], model.dof_anc_start[k] + model.dof_anc_count[k]):
+                xvec[w, model.dof_anc[t]] -= scr.lmat[w, t] * yk
+        for d in range(nv):
+            xvec[w, d] = xvec[w, d] / scr.dvec[w, d]
+        # L x = z (root to leaves)
+        for d in range(nv):
+            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
+                xvec[w, d] -= scr.lmat[w, t] * xvec[w, model.dof_anc[t]]
+
+    @wp.func
     def stage_solve(
         w: int,
         model: ModelData,
@@ -451,23 +467,9 @@ def _make_kernels(dtype, layout: str):
                 base = model.dof_anc_start[i] - (t + 1)
                 for t2 in range(t + 1, a1):
                     scr.hoff[w, base + t2] -= a * scr.hoff[w, t2]
-        # solve L^T y = scr.rhs (leaves to root)
         for d in range(nv):
-            scr.yvec[w, d] = scr.rhs[w, d]
-        for kk in range(nv):
-            k = nv - 1 - kk
-            yk = scr.yvec[w, k]
-            for t in range(model.dof_anc_start[k], model.dof_anc_start[k] + model.dof_anc_count[k]):
-                i = model.dof_anc[t]
-                scr.yvec[w, i] -= scr.lmat[w, t] * yk
-        for d in range(nv):
-            scr.zvec[w, d] = scr.yvec[w, d] / scr.dvec[w, d]
-        # solve L x = z (root to leaves)
-        for d in range(nv):
-            scr.dqd[w, d] = scr.zvec[w, d]
-            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
-                i = model.dof_anc[t]
-                scr.dqd[w, d] -= scr.lmat[w, t] * scr.dqd[w, i]
+            scr.dqd[w, d] = scr.rhs[w, d]
+        ltdl_solve(w, model, scr, scr.dqd)
 
 
     @wp.func
@@ -564,16 +566,7 @@ def _make_kernels(dtype, layout: str):
         nv = model.dof_body.shape[0]
         for d in range(nv):
             ybuf[w, d] = adj_dqd[w, d]
-        for kk in range(nv):
-            k = nv - 1 - kk
-            yk = ybuf[w, k]
-            for t in range(model.dof_anc_start[k], model.dof_anc_start[k] + model.dof_anc_count[k]):
-                ybuf[w, model.dof_anc[t]] -= scr.lmat[w, t] * yk
-        for d in range(nv):
-            ybuf[w, d] = ybuf[w, d] / scr.dvec[w, d]
-        for d in range(nv):
-            for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
-                ybuf[w, d] -= scr.lmat[w, t] * ybuf[w, model.dof_anc[t]]
+        ltdl_solve(w, model, scr, ybuf)
         for d in range(nv):
             xd = scr.dqd[w, d]
             yd = ybuf[w, d]

@@ -280,14 +280,12 @@ class Scratch:
         self.lmat = z((W, npair), model.dtype)
         self.dvec = z((W, nv), model.dtype)
         self.rhs = z((W, nv), model.dtype)
-        self.yvec = z((W, nv), model.dtype)
-        self.zvec = z((W, nv), model.dtype)
         self.dqd = z((W, nv), model.dtype)
 
         self.data = model.kernels.ScratchData()
         """the launch struct holding these arrays"""
         for name in ("x_pos", "x_rot", "s_ang", "s_lin", "v_ang", "v_lin", "a_ang", "a_lin", "f_ang", "f_lin",
-                     "c_ww", "c_wv", "c_vv", "cp_force", "hdiag", "hoff", "lmat", "dvec", "rhs", "yvec", "zvec", "dqd"):
+                     "c_ww", "c_wv", "c_vv", "cp_force", "hdiag", "hoff", "lmat", "dvec", "rhs", "dqd"):
             setattr(self.data, name, getattr(self, name))
         if requires_grad:
             self.data_adjoint = _adjoint_struct(model.kernels.ScratchData, self.data)
