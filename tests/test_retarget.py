@@ -3,17 +3,20 @@
 The issue's targets, per walk clip and character: mean key-point error <= 3 cm and max <= 8 cm
 (mid-hip relative, against the clip's scaled, proportion-normalised pose), no joint-limit
 violation, foot skate <= 1 cm per contact frame on average, penetration <= 5 mm; a 10 s clip at
-120 fps in <= 10 s.  The default run checks the shipped walk and the first seconds of every walk
-in ../shared/mocap (skipped when absent); ``-m slow`` runs the whole clips.
+120 fps in <= 10 s CPU.  The default run checks the shipped walk and the first seconds of every
+walk in ../shared/mocap (skipped when absent); ``-m slow`` runs the whole clips.
 
-The key-point targets are not all reachable, whatever the solver: walker's and ybot's thighs
-and upper arms (SPEC.md: thigh x/y, upper arm x/y in Unity's axes; in the character files a
-flexion axis, then a twist about the segment) have no abduction, so knees and elbows stay in the
-sagittal plane of the pelvis and chest.  Arms held 10-15 degrees out (every walk here) leave
-about 5 cm at the elbows, and the 8 cm max is missed in some frames of most shared walks; the
-stylised walks (CMU 131, Xia's strutting: arms abducted up to 86 degrees) miss the mean too
-(KNOWN_MISSES).  Those checks are xfail with the numbers; every other check is asserted.  With
-an abduction axis added (the last test), the same retarget matches the shipped walk to 1 mm mean.
+All of them are asserted on both characters, with one exception (KNOWN_MISSES): the max on the
+whole CMU 131 clips, Michael-Jackson-style walks with a kneel, a knee lifted past the hip and
+knee limits, heel and toe swivels with the feet at their limits, the head thrust forward and a
+forearm raised across the chest.  Those targets are out of reach of the characters' joints (walker.yaml, ybot.yaml, with
+SPEC.md's limits: hips y flexion and x/-x abduction, shoulders -y flexion and x/-x abduction,
+no twist at either; spine and chest +-20/+-20/+-15 degrees, head -30..10, ankles +-20 on each
+axis, knees 0..120): the soft bound on the max error (``excess_weight``) spreads the residual
+over the other points but cannot remove it (8-10 cm remain in 1-6 % of the frames), and the slow
+test ``test_the_cmu_131_misses_are_the_joints`` shows that the same retarget gets both clips to
+5-6 cm once those limits are widened and a hip and an upper-arm twist are added.  The means
+(about 2 cm) hold there too.
 """
 
 from __future__ import annotations
@@ -54,18 +57,27 @@ WALKS = (
 """every walk clip in ../shared/mocap (the shipped mocap/walk.bvh is tested besides)"""
 
 CHARACTERS = ("walker", "ybot")
-NO_ABDUCTION = ("the character's thighs and upper arms have no abduction axis (flexion + twist "
-                "only), and this clip abducts arms or legs far out of the sagittal plane")
-KNOWN_MISSES = {
-    "cmu_maxfriendly_bvh11/131_01.bvh": NO_ABDUCTION,  # arm abduction up to 86 deg, hips 38 deg
-    "cmu_maxfriendly_bvh11/scaled_131_02.bvh": NO_ABDUCTION,
-    "xia_deepmotionediting/strutting_01_000.bvh": NO_ABDUCTION,
-}
-"""clips whose key-point targets the built-in characters cannot reach (see the docstring)"""
 
-MAX_MISS = ("the largest residuals are at the elbows and knees in frames where the clip abducts "
-            "the arms or legs, which the characters' joints cannot follow")
-"""why the 8 cm max target is missed on some frames of the normal walks"""
+CMU_131_01 = ("CMU 131_01 kneels (the knee's target 4 cm above the floor, inside the knee's "
+              "capsules), lifts the right thigh 125 degrees from the trunk (hip flexion stops at "
+              "90) and bends that knee 134 degrees (limit 120), swivels on the heels and toes "
+              "with the feet at their +-20 degree limits (widening the hip, knee and ankle limits "
+              "and adding a hip twist: 6.5 cm)")
+CMU_131_02 = ("CMU 131_02 walks hunched with the head thrust forward past the head's +10 degree "
+              "limit (spine and chest at their +20 each) and the right forearm raised across the "
+              "chest (elbow bent about 130 degrees, upper arm hanging), which needs an upper-arm "
+              "twist that the shoulders do not have (widening the head and spine limits: 7.3 cm; "
+              "adding an upper-arm twist: 7.9 cm; both: 5.6 cm)")
+KNOWN_MISSES = {
+    # (clip, character): (max key-point error measured on the whole clip [m], why); frames over
+    # 8 cm: 131_01 9 and 10 of 621 (at 3.1-3.2 s and 6.3 s), 131_02 49 and 6 of 780 (2.8-3.9 s)
+    ("cmu_maxfriendly_bvh11/131_01.bvh", "walker"): (0.098, CMU_131_01),
+    ("cmu_maxfriendly_bvh11/131_01.bvh", "ybot"): (0.097, CMU_131_01),
+    ("cmu_maxfriendly_bvh11/scaled_131_02.bvh", "walker"): (0.089, CMU_131_02),
+    ("cmu_maxfriendly_bvh11/scaled_131_02.bvh", "ybot"): (0.082, CMU_131_02),
+}
+"""the 8 cm max target that the characters' joints cannot meet on the whole clip (see the
+module docstring); every other target is asserted on these clips too"""
 
 SHORT_SECONDS = 2.0
 """the default run retargets the first seconds of each shared clip"""
@@ -85,9 +97,8 @@ def _check_quality(m: dict, keypoints: bool = True) -> None:
     assert m["penetration_m"] <= 0.005
     assert m["contact_height_m"]["max"] <= 0.02  # contact frames are on the floor
     assert sum(m["contact_frames"].values()) > 0
-    assert m["keypoint_error_m"]["mean"] <= 0.06  # even where the targets are out of reach
+    assert m["keypoint_error_m"]["mean"] <= 0.03
     if keypoints:
-        assert m["keypoint_error_m"]["mean"] <= 0.03
         assert m["keypoint_error_m"]["max"] <= 0.08
 
 
@@ -166,28 +177,30 @@ def _shared(path: str) -> Path:
     return p
 
 
-def _maybe_xfail(path: str, m: dict) -> None:
-    """everything but the key-point targets must hold; the mean target must hold except on the
-    clips in KNOWN_MISSES; a missed max target is reported as xfail with its worst point"""
-    _check_quality(m, keypoints=False)
-    worst = max(m["keypoint_error_by_point_m"].items(), key=lambda kv: kv[1])
-    why = (f"key-point error mean {m['keypoint_error_m']['mean'] * 100:.2f} cm, max "
-           f"{m['keypoint_error_m']['max'] * 100:.2f} cm (worst point on average: {worst[0]} "
-           f"{worst[1] * 100:.1f} cm): ")
-    if path in KNOWN_MISSES:
-        if m["keypoint_error_m"]["mean"] > 0.03 or m["keypoint_error_m"]["max"] > 0.08:
-            pytest.xfail(why + KNOWN_MISSES[path])
-        return
-    assert m["keypoint_error_m"]["mean"] <= 0.03
-    if m["keypoint_error_m"]["max"] > 0.08:
-        pytest.xfail(why + MAX_MISS)
+def _check_walk(path: str, character: str, m: dict, whole: bool) -> None:
+    """every target holds; on a whole clip in KNOWN_MISSES a max above 8 cm is xfail, as long as
+    it stays within 1.5 cm of what was measured (the worst frames of these clips are at limits,
+    where a small change of the solve moves the max by a few mm)"""
+    known = KNOWN_MISSES.get((path, character)) if whole else None
+    _check_quality(m, keypoints=known is None)
+    # one actor's two feet get about the same flat-foot alignment (from the frames where each
+    # stands still; the lowest frames of the first 2 s of CMU 131_02 gave 26 degrees apart)
+    a = m["rest_alignment_deg"]
+    if "toe_l" in a and "toe_r" in a:
+        assert abs(a["toe_l"] - a["toe_r"]) < 15.0
+    if known is not None and m["keypoint_error_m"]["max"] > 0.08:
+        w = m["keypoint_error_worst"]
+        assert m["keypoint_error_m"]["max"] <= known[0] + 0.015
+        pytest.xfail(f"key-point error mean {m['keypoint_error_m']['mean'] * 100:.2f} cm, max "
+                     f"{m['keypoint_error_m']['max'] * 100:.2f} cm (at {w['point']}, "
+                     f"{w['time_s']:.2f} s): {known[1]}")
 
 
 @pytest.mark.parametrize("character", CHARACTERS)
 @pytest.mark.parametrize("path", WALKS)
 def test_shared_walks_first_seconds(path, character):
     res = _result(str(_shared(path)), character, SHORT_SECONDS)
-    _maybe_xfail(path, res.metrics)
+    _check_walk(path, character, res.metrics, whole=False)
 
 
 @pytest.mark.slow
@@ -195,7 +208,41 @@ def test_shared_walks_first_seconds(path, character):
 @pytest.mark.parametrize("path", WALKS)
 def test_shared_walks_whole(path, character):
     res = _result(str(_shared(path)), character)
-    _maybe_xfail(path, res.metrics)
+    _check_walk(path, character, res.metrics, whole=True)
+
+
+def _widened(character: str):
+    """the character with the limits that CMU 131 needs widened and a twist added to the thighs
+    and upper arms"""
+    import yaml
+    from diffwalk.character import parse_character
+    data = yaml.safe_load((ROOT / "diffwalk" / "character" / "builtin" / f"{character}.yaml").read_text())
+    for p in data["parts"]:
+        name, joint = p["name"], p.get("joint")
+        if not joint:
+            continue
+        if name in ("spine", "chest", "spine1", "spine3") or name.startswith("foot"):
+            p["joint"] = {k: [-60, 60] for k in joint}
+        elif name == "head":
+            p["joint"] = {k: ([-30, 60] if k.lstrip("-") == "y" else v) for k, v in joint.items()}
+        elif name.startswith("thigh"):
+            p["joint"] = {k: ([-130, 60] if k.lstrip("-") == "y" else v) for k, v in joint.items()}
+            p["joint"]["-z" if name.endswith("_l") else "z"] = [-60, 60]
+        elif name.startswith("shin"):
+            p["joint"] = {k: [0, 160] for k in joint}
+        elif name.startswith("upper_arm"):
+            p["joint"]["-z" if name.endswith("_l") else "z"] = [-90, 90]
+    return parse_character(data, f"{character} with wider joints")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", ["cmu_maxfriendly_bvh11/131_01.bvh",
+                                  "cmu_maxfriendly_bvh11/scaled_131_02.bvh"])
+def test_the_cmu_131_misses_are_the_joints(path):
+    """the KNOWN_MISSES are the characters' joints: with the spine, chest, head, hip, knee and
+    ankle limits widened and a hip and an upper-arm twist added, the same retarget meets 8 cm"""
+    m = retarget(read(_shared(path)), _widened("walker")).metrics
+    _check_quality(m)
 
 
 def test_speed_per_second_of_motion():
@@ -323,6 +370,9 @@ def test_cli_json(tmp_path, capsys):
         assert set(rep[key]) >= {"mean", "max"} and all(isinstance(v, (int, float)) for v in rep[key].values())
     assert rep["frames"] == 95 and rep["fps"] == 75.0
     assert rep["keypoints"] and set(rep["keypoint_error_by_point_m"]) == set(rep["keypoints"])
+    worst = rep["keypoint_error_worst"]
+    assert worst["m"] == rep["keypoint_error_m"]["max"] and worst["point"] in rep["keypoints"]
+    assert 0 <= worst["frame"] < rep["frames"] and worst["time_s"] == pytest.approx(worst["frame"] / 75.0)
     assert rep["outputs"] == {"reference": str(out), "bvh": str(out.with_suffix(".bvh"))}
     ref = Reference.load(out)
     assert ref.frame_count == rep["frames"] and ref.info["keypoint_error_m"] == rep["keypoint_error_m"]
@@ -332,6 +382,7 @@ def test_cli_json(tmp_path, capsys):
     assert main(["retarget", str(MOCAP / "walk.bvh"), "-o", str(tmp_path / "b.npz"), "--no-bvh"]) == 0
     text = capsys.readouterr().out
     assert "key points:" in text and "violations" in text and not (tmp_path / "b.bvh").exists()
+    assert f"max at {worst['point']}, frame {worst['frame']}" in text
 
 
 @pytest.mark.parametrize("case,words", [
@@ -436,17 +487,37 @@ def test_options_and_other_rates():
     _check_quality(res.metrics)
 
 
-def test_a_character_with_abduction_matches_the_walk_almost_exactly():
+def test_a_character_with_twist_matches_the_walk_almost_exactly():
     """the key-point error is the residual of what a character's joints cannot do: give the
-    walker's thighs and upper arms an abduction axis and the shipped walk is matched to mm"""
+    walker's thighs and upper arms a twist axis besides their flexion and abduction and the
+    shipped walk is matched to mm"""
     import yaml
     from diffwalk.character import parse_character
     data = yaml.safe_load((ROOT / "diffwalk" / "character" / "builtin" / "walker.yaml").read_text())
     for p in data["parts"]:
-        if p["name"].startswith("thigh"):
-            p["joint"] = {"y": [-90, 60], "x": [-45, 45], "-z": [-40, 40]}
-        if p["name"].startswith("upper_arm"):
-            p["joint"] = {"-y": [-60, 120], "x": [-100, 100], "-z": [-100, 100]}
-    m = retarget(read(MOCAP / "walk.bvh"), parse_character(data, "walker with abduction")).metrics
+        if p["name"].startswith(("thigh", "upper_arm")):
+            p["joint"]["-z" if p["name"].endswith("_l") else "z"] = [-60, 60]
+    m = retarget(read(MOCAP / "walk.bvh"), parse_character(data, "walker with twist")).metrics
     _check_quality(m)
     assert m["keypoint_error_m"]["mean"] < 0.005 and m["keypoint_error_m"]["max"] < 0.02
+
+
+def test_a_foot_turning_on_the_floor_turns_with_the_clip():
+    """CMU 131_01 swivels the left foot on its heel by about 50 degrees while it stands (1.3 to
+    1.8 s): the contact foot turns with it about the point the clip keeps still, not held where
+    it landed, and does not slide"""
+    res = _result(str(_shared("cmu_maxfriendly_bvh11/131_01.bvh")), "walker", SHORT_SECONDS)
+    ref, m = res.reference, res.metrics
+    art = load_character("walker")
+    _, rot = forward_kinematics(art, ref.q)
+    foot = art.body_names.index("foot_l")
+    yaw = np.degrees(np.unwrap(np.arctan2(rot[:, foot, 1, 0], rot[:, foot, 0, 0])))
+    t = int(round(1.5 * ref.fps))
+    c = ref.contacts[:, 0]
+    assert c[t]
+    a = t - np.argmin(c[t::-1]) + 1 if not c[:t].all() else 0
+    b = t + np.argmin(c[t:]) if not c[t:].all() else len(c)
+    assert b - a > 0.5 * ref.fps
+    assert yaw[b - 1] - yaw[a] > 30.0
+    assert m["foot_skate_m"]["mean"] <= 0.002
+    assert m["keypoint_error_m"]["max"] <= 0.08

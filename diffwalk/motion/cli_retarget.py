@@ -4,8 +4,9 @@ Writes the :class:`~diffwalk.motion.reference.Reference` (``.npz``: q, qd, body 
 contacts, phase, fps, loop flag, source, metrics) and a BVH of the character performing it
 (beside the reference, same name with ``.bvh``; for Blender).  Prints the quality numbers
 (:mod:`diffwalk.motion.retarget` defines them) as text or, with ``--format json``, as one JSON
-object with ``frames``, ``fps``, ``keypoint_error_m`` (mean, max), ``limit_violations``,
-``foot_skate_m`` (mean, max per contact frame), ``penetration_m``, ``seconds`` and more.
+object with ``frames``, ``fps``, ``keypoint_error_m`` (mean, max), ``keypoint_error_worst``
+(the frame, time and key point of the max), ``limit_violations``, ``foot_skate_m`` (mean, max per
+contact frame), ``penetration_m``, ``seconds`` and more.
 
 Examples::
 
@@ -69,7 +70,9 @@ def format_text(rep: dict) -> str:
         f"({rep['convention']}) -> {rep['character']}, {rep['frames']} frames at "
         f"{rep['fps']:g} fps, scale {rep['scale']:.4f}{', loop' if rep['loop'] else ''}",
         f"key points:   error mean {k['mean'] * 100:.2f} cm, max {k['max'] * 100:.2f} cm "
-        f"(mid-hip relative, {len(rep['keypoints'])} points)",
+        f"(mid-hip relative, {len(rep['keypoints'])} points)"
+        + (f"; max at {w['point']}, frame {w['frame']} ({w['time_s']:.2f} s)"
+           if (w := rep.get("keypoint_error_worst")) else ""),
         f"limits:       {rep['limit_violations']} violations",
         f"feet:         skate mean {s['mean'] * 1000:.2f} mm, max {s['max'] * 1000:.2f} mm per "
         f"contact frame; penetration {rep['penetration_m'] * 1000:.2f} mm; contact frames "

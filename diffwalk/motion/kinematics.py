@@ -16,6 +16,8 @@ solvers (nlopt's L-BFGS) need for clean line searches.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..character.articulation import Articulation, quat_to_matrix
@@ -83,7 +85,6 @@ class PoseKinematics:
                                                                   for b in bodies])))
         if any(len(ds) > 3 for ds in self.body_dofs):
             self.has_anchor = True  # the general path handles any chain length
-        self._Rloc = np.tile(np.eye(3), (nb, 1, 1))
         depth = [0] * nb
         for b in range(1, nb):
             depth[b] = depth[self.parent[b]] + 1
@@ -115,9 +116,18 @@ class PoseKinematics:
         self.point_mask_T = moves[self.point_body][:, 3:].T.astype(float).copy()
         self.dir_mask_T = moves[self.dir_body][:, 3:].T.astype(float).copy()
         self._mask_all_T = np.concatenate((self.point_mask_T, self.dir_mask_T), axis=1)
-        self.body_R = np.zeros((nb, 3, 3))
-        self.body_X = np.zeros((nb, 3))
-        self._Rpre = np.zeros((nb, 3, 3))
+        # world (T) and local (L) homogeneous transforms of the bodies; body_R, body_X are views
+        self._T = np.tile(np.eye(4), (nb, 1, 1))
+        self._L = np.tile(np.eye(4), (nb, 1, 1))
+        self._rest_all = np.array([np.eye(3) if r is None else r for r in self.rest_rot])
+        self._has_rest = any(r is not None for r in self.rest_rot[1:])
+        self._L[:, :3, :3] = self._rest_all
+        self._L[1:, :3, 3] = np.array(self.offset[1:]).reshape(-1, 3)
+        self._level_index = [(idx, par) for idx, par, _, _ in self._levels]
+        self._dof_parent = np.array([self.parent[b] for b in np.asarray(art.dof_body, dtype=int)[6:]],
+                                    dtype=int)
+        self.body_R = self._T[:, :3, :3]
+        self.body_X = self._T[:, :3, 3]
         self.W = np.zeros((nv - 3, 3))  # world axis of every rotational dof (root angles first)
         self.A = np.zeros((nv - 3, 3))  # a world point on it
         self.P = np.zeros((len(points), 3))
@@ -133,13 +143,15 @@ class PoseKinematics:
     def evaluate(self, x: np.ndarray, R0: np.ndarray) -> None:
         """FK of pose ``x`` on base root rotation ``R0`` (3, 3); fills P, D, body_R, body_X."""
         x = np.asarray(x, dtype=float)
-        ex, ey, ez = x[3:6]
-        cx, sx = np.cos(ex), np.sin(ex)
-        cy, sy = np.cos(ey), np.sin(ey)
+        ex, ey, ez = (float(v) for v in x[3:6])
+        cx, sx = math.cos(ex), math.sin(ex)
+        cy, sy = math.cos(ey), math.sin(ey)
+        cz, sz = math.cos(ez), math.sin(ez)
         Rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
-        Rxy = Rx @ np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
-        cz, sz = np.cos(ez), np.sin(ez)
-        Rxyz = Rxy @ np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+        Rxy = np.array([[cy, 0.0, sy], [sx * sy, cx, -sx * cy], [-cx * sy, sx, cx * cy]])
+        Rxyz = np.array([[cy * cz, -cy * sz, sy],
+                         [cx * sz + sx * sy * cz, cx * cz - sx * sy * sz, -sx * cy],
+                         [sx * sz - cx * sy * cz, sx * cz + cx * sy * sz, cx * cy]])
         W, A, R, X = self.W, self.A, self.body_R, self.body_X
         p0 = x[0:3]
         W[0] = (1.0, 0.0, 0.0)
@@ -151,28 +163,27 @@ class PoseKinematics:
         Rh = self._hinge_local(x[6:])
         parent, offset, rest_rot, body_dofs = self.parent, self.offset, self.rest_rot, self.body_dofs
         if not self.has_anchor:
-            # local rotation of each body = product of its hinge rotations; hinge k's axis in the
-            # body's pre-hinge frame = (product of the hinges before it) @ axis
-            Rloc, u = self._Rloc, self._pre_axis
+            # local rotation of each body = (rest rotation) x product of its hinge rotations;
+            # hinge k's axis in the body's pre-hinge frame = (product of the hinges before it) @ axis
+            L, u = self._L, self._pre_axis
             ax = self.axis[6:]
             for bodies, h in self._groups:
                 M = Rh[h[:, 0]]
                 u[h[:, 0]] = ax[h[:, 0]]
                 for k in range(1, h.shape[1]):
-                    u[h[:, k]] = np.einsum("nij,nj->ni", M, ax[h[:, k]])
+                    u[h[:, k]] = (M @ ax[h[:, k]][:, :, None])[:, :, 0]
                     M = M @ Rh[h[:, k]]
-                Rloc[bodies] = M
-            Rpre = self._Rpre
-            for idx, par, off, rest in self._levels:
-                Rp = R[par]
-                X[idx] = X[par] + np.einsum("nij,nj->ni", Rp, off)
-                if rest is not None:
-                    Rp = Rp @ rest
-                Rpre[idx] = Rp
-                R[idx] = Rp @ Rloc[idx]
-            # world axes: R_pre(body) @ pre(hinge) @ axis; the anchor is the body origin
+                L[bodies, :3, :3] = self._rest_all[bodies] @ M if self._has_rest else M
+            T = self._T  # its root row is R[0], X[0]
+            for idx, par in self._level_index:
+                T[idx] = T[par] @ L[idx]
+            # world axes: R_pre(body) @ pre(hinge) @ axis, R_pre = parent frame @ rest rotation;
+            # the anchor is the body origin
             db = self.dof_body
-            W[3:] = np.einsum("nij,nj->ni", Rpre[db], u)
+            Rpre = T[self._dof_parent, :3, :3]
+            if self._has_rest:
+                Rpre = Rpre @ self._rest_all[db]
+            W[3:] = (Rpre @ u[:, :, None])[:, :, 0]
             A[3:] = X[db]
         else:
             axis, anchor = self.axis, self.anchor
@@ -189,21 +200,29 @@ class PoseKinematics:
                 R[b] = Rb
                 X[b] = xb
         pb = self.point_body
-        self.P = X[pb] + np.einsum("nij,nj->ni", R[pb], self.point_local)
+        self.P = X[pb] + (R[pb] @ self.point_local[:, :, None])[:, :, 0]
         db = self.dir_body
-        self.D = np.einsum("nij,nj->ni", R[db], self.dir_local)
+        self.D = (R[db] @ self.dir_local[:, :, None])[:, :, 0]
 
-    def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
+    def jacobian(self, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians of the points (np, nv, 3) and directions (nd, nv, 3) of the last
-        :meth:`evaluate` with respect to ``x``."""
+        :meth:`evaluate` with respect to ``x``.  With ``rows`` (point indices), only those points'
+        rows are computed; the others are zero."""
         Wr, Ar = self.W, self.A
-        rel = self.P[:, None, :] - Ar[None, :, :]  # (np, nrot, 3)
+        P = self.P if rows is None else self.P[rows]
+        mask = self.point_mask_T.T if rows is None else self.point_mask_T.T[rows]
+        rel = P[:, None, :] - Ar[None, :, :]  # (n, nrot, 3)
         w = np.broadcast_to(Wr[None], rel.shape)
         JPr = _cross(w.reshape(-1, 3), rel.reshape(-1, 3)).reshape(rel.shape)
-        JPr *= self.point_mask_T.T[:, :, None]
-        JP = np.empty((self.P.shape[0], self.nv, 3))
-        JP[:, :3, :] = np.eye(3)[None]
-        JP[:, 3:, :] = JPr
+        JPr *= mask[:, :, None]
+        if rows is None:
+            JP = np.empty((self.P.shape[0], self.nv, 3))
+            JP[:, :3, :] = np.eye(3)[None]
+            JP[:, 3:, :] = JPr
+        else:
+            JP = np.zeros((self.P.shape[0], self.nv, 3))
+            JP[rows, :3, :] = np.eye(3)[None]
+            JP[rows, 3:, :] = JPr
         wd = np.broadcast_to(Wr[None], (self.D.shape[0],) + Wr.shape).reshape(-1, 3)
         dd = np.broadcast_to(self.D[:, None, :], (self.D.shape[0],) + Wr.shape).reshape(-1, 3)
         JDr = _cross(wd, dd).reshape(self.D.shape[0], -1, 3) * self.dir_mask_T.T[:, :, None]

@@ -25,21 +25,28 @@ What it does, in order:
    differently by different skeletons are rest-aligned: the torso (mid-hip -> mid-shoulder) and
    the head segments get the sagittal angle between the clip's rest pose and the character's
    rest pose (when the clip's rest pose is upright; Bandai Namco's is not), the foot segment
-   (ankle -> toe) the pitch difference between the clip's foot flat on the floor (estimated
-   from its stance frames) and the character's rest foot.  The pelvis up direction is also a
-   (weak) target.
+   (ankle -> toe) the pitch difference between the clip's foot flat on the floor (the median
+   over the frames where the clip's ankle and toe both stand still; the other foot's where one
+   never does) and the character's rest foot, turned about the foot's own lateral axis (fixed
+   in the clip's foot, so that a foot pointing down past the vertical at a toe-off turns the
+   right way).  The pelvis up direction is also a (weak) target.
 6. **Contacts** per foot from the targets: the heel (ankle) or the toe point within
    ``contact_height`` of its flat-foot height and slower than ``contact_speed``.
 7. **Per-frame inverse kinematics with nlopt** (``LD_LBFGS``, bounds = the character's joint
    limits, exact reverse-mode gradients from :mod:`diffwalk.motion.kinematics`) of one objective:
-   key-point positions, pelvis up direction, an acceleration (smoothness) term against the
-   extrapolation of the two previous frames, a tiny rest prior for the joint axes that no key
-   point sees (e.g. a straight leg's twist), and ground terms: in contact frames a smooth
-   minimum of the foot's contact-point heights on z = 0 and the points that touched the floor
-   in the previous frame held where they were (no skate); in every frame a penalty on any
-   contact point below the floor.  Each frame starts from the extrapolated previous frames,
-   takes a few projected Levenberg-Marquardt steps on that objective (it is a sum of squares,
-   and L-BFGS alone needs some 100 evaluations per frame where these need 2-3), then nlopt
+   the key points relative to the mid-hip point (what ``keypoint_error_m`` measures) and the
+   mid-hip point itself, a steep extra penalty on any key point farther than
+   ``excess_threshold`` from its target (a soft bound on the max error: where the joints cannot
+   follow, the residual is spread over the other points instead of piling up on one), the
+   pelvis up direction, an acceleration (smoothness) term against the extrapolation of the two
+   previous frames, a tiny rest prior for the joint axes that no key point sees, and ground
+   terms: in contact frames a smooth minimum of the foot's contact-point heights on z = 0 and
+   the points that touched the floor in the previous frame held where they were (no skate) -
+   or, where the clip's foot turns on the floor (a heel or toe pivot), turned with it about the
+   point that the clip's foot motion keeps stillest; in every frame a penalty on any contact
+   point below the floor.  Each frame starts from the extrapolated previous frames, takes a
+   few projected Levenberg-Marquardt steps on that objective (it is a sum of squares, and
+   L-BFGS alone needs some 100 evaluations per frame where these need 2-3), then nlopt
    finishes within the bounds in diagonally preconditioned coordinates; the result is clipped
    to the limits (a no-op up to rounding), so limit violations are zero by construction.
 8. **Velocities** by central differences (one-sided at the ends): hinge and root-position
@@ -55,7 +62,9 @@ Metrics (``RetargetResult.metrics``, the JSON of ``diffwalk retarget --format js
   normalised pose.  This measures what the character's joints and limits lose, not the
   proportion differences between the actor and the character (those are in
   ``keypoint_error_scaled_m``: the same points against the clip's key points scaled by ``s``,
-  mid-hip relative, for information).  ``keypoints`` lists the points measured.
+  mid-hip relative, for information).  ``keypoints`` lists the points measured,
+  ``keypoint_error_by_point_m`` their mean errors and ``keypoint_error_worst`` where the max is
+  (``frame``, ``time_s``, ``point``, ``m``).
 - ``limit_violations``: number of (frame, hinge) values outside the character's limits.
 - ``foot_skate_m``: for every foot in contact at two consecutive frames, the horizontal
   displacement between those frames of its body-fixed contact point that is lowest at the
@@ -83,7 +92,7 @@ from .convention import CANONICAL_JOINTS, JointMap, detect_map, read_map_file
 from .errors import MotionError
 from .kinematics import PoseKinematics, root_matrix
 from .reference import Reference
-from .rotations import quat_conj, quat_mul
+from .rotations import quat_conj, quat_mul, quat_rotate
 
 REFERENCE_FPS = 75.0
 """default output rate [1/s]: the simulator's physics rate (diffwalk.sim.rollout.PHYSICS_HZ)"""
@@ -135,7 +144,19 @@ class RetargetOptions:
     fps: float = REFERENCE_FPS
     """output frame rate [1/s]"""
     keypoint_weight: float = 1.0
-    """weight of a key point's squared position error [1/m^2]"""
+    """weight of a key point's squared position error (mid-hip relative, see ``relative``)
+    [1/m^2]"""
+    relative: bool = True
+    """fit the key points relative to the mid-hip point (as the metrics measure them) and the
+    mid-hip point itself with ``root_weight``; else every key point in world coordinates"""
+    root_weight: float = 1.0
+    """weight of the mid-hip point's squared position error [1/m^2] (with ``relative``)"""
+    excess_weight: float = 100.0
+    """weight of the squared excess of a key point's error over ``excess_threshold`` [1/m^2]
+    (mid-hip relative, as measured): pulls the points that stay far from their targets harder,
+    spreading what the joints cannot reach over the others (a soft bound on the max error)"""
+    excess_threshold: float = 0.06
+    """[m] (the issue's bound on the max error is 0.08)"""
     pelvis_weight: float = 0.01
     """weight of the pelvis up direction's squared error"""
     smooth_weight: float = 1e-3
@@ -177,7 +198,8 @@ class RetargetOptions:
     by less than this on average over the key points [m], and their heights by less than it"""
 
     def __post_init__(self):
-        for f in ("fps", "contact_height", "contact_speed", "min_segment", "xtol", "loop_tolerance"):
+        for f in ("fps", "contact_height", "contact_speed", "min_segment", "xtol", "loop_tolerance",
+                  "excess_threshold"):
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise MotionError(f"retarget option {f} must be a positive number, got {v!r}")
@@ -383,6 +405,20 @@ def _lean(v: np.ndarray, left: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sum(v * fwd, axis=-1), np.sum(v * up, axis=-1))
 
 
+def _rot2(v: np.ndarray, c: float, s: float) -> np.ndarray:
+    """rotate 2-d vectors v (n, 2) by the angle with cosine c and sine s"""
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
+def _horizontal_speed(X: np.ndarray, dt: float) -> np.ndarray:
+    """horizontal speed of a trajectory X (T, 3) [m/s], by central differences"""
+    if len(X) > 2:
+        vel = np.gradient(X[:, :2], dt, axis=0)
+    else:
+        vel = np.diff(X[:, :2], axis=0, prepend=X[:1, :2]) / dt
+    return np.linalg.norm(vel, axis=-1)
+
+
 def _pitch(v: np.ndarray) -> np.ndarray:
     return np.arctan2(v[..., 2], np.linalg.norm(v[..., :2], axis=-1))
 
@@ -416,12 +452,20 @@ class _Objective:
     """Per-frame IK objective for nlopt; its fields are set for each frame."""
 
     def __init__(self, kin: PoseKinematics, nk: int, contact_radius: np.ndarray,
-                 foot_points: list[np.ndarray], opt: RetargetOptions):
+                 foot_points: list[np.ndarray], opt: RetargetOptions,
+                 combine: np.ndarray | None = None, weights: np.ndarray | None = None,
+                 excess_rows: np.ndarray | None = None):
         self.kin, self.nk, self.opt = kin, nk, opt
         self.radius = contact_radius
         self.foot_points = foot_points
+        # the key-point residuals are C @ (key points) - C @ (their targets): rows of C pick a
+        # point relative to the mid-hip point (what the metrics measure) or the mid-hip itself
+        self.C = np.eye(nk) if combine is None else np.asarray(combine, dtype=float)
+        self.kp_weight = (np.full(len(self.C), opt.keypoint_weight) if weights is None
+                          else np.asarray(weights, dtype=float))
+        self.excess_rows = (np.arange(len(self.C)) if excess_rows is None
+                            else np.asarray(excess_rows, dtype=int))
         self.targets = np.zeros((nk, 3))
-        self.kp_weight = np.full(nk, opt.keypoint_weight)
         self.up = np.array([0.0, 0.0, 1.0])
         self.R0 = np.eye(3)
         self.xhat = np.zeros(kin.nv)
@@ -435,20 +479,70 @@ class _Objective:
         self.best_x = None
         self.evals = 0
 
+    @property
+    def targets(self) -> np.ndarray:
+        return self._targets
+
+    @targets.setter
+    def targets(self, value: np.ndarray) -> None:
+        self._targets = np.asarray(value, dtype=float)
+        self._ctargets = self.C @ self._targets
+
+    def residuals(self, P: np.ndarray) -> np.ndarray:
+        """the key-point residuals (nr, 3) of key points P (nk, 3)"""
+        return self.C @ P - self._ctargets
+
+    def residual_jacobian(self, JP: np.ndarray) -> np.ndarray:
+        """(nr, nv, 3) from the key points' Jacobians JP (nk, nv, 3)"""
+        return np.tensordot(self.C, JP, axes=(1, 0))
+
     def diagonal_scale(self, x: np.ndarray) -> np.ndarray:
         """1 / sqrt of the Gauss-Newton Hessian's diagonal at ``x`` (a preconditioner that
         keeps the joint limits box constraints)"""
         kin, nk, o = self.kin, self.nk, self.opt
         kin.evaluate(x, self.R0)
-        JP, JD = kin.jacobian()
-        h = np.einsum("k,kvi,kvi->v", self.kp_weight, JP[:nk], JP[:nk])
-        h += o.pelvis_weight * np.einsum("kvi,kvi->v", JD, JD)
+        JP, JD = kin.jacobian(self._jacobian_rows(None))
+        JR = self.residual_jacobian(JP[:nk])
+        h = np.tensordot(self.kp_weight, np.sum(JR * JR, axis=2), axes=1)
+        act, M = self._excess_curvature(kin.P[:nk])
+        if len(act):
+            JM = JR[act] @ M
+            h += o.excess_weight * np.sum(JM * JR[act], axis=(0, 2))
+        h += o.pelvis_weight * np.sum(JD * JD, axis=(0, 2))
         for foot, on in enumerate(self.contact):
             if on:
                 ids = nk + self.foot_points[foot]
                 h += o.ground_weight * np.sum(JP[ids, :, 2] ** 2, axis=0) / len(ids)
         h += self.wsmooth + self.wrest + 1e-6
         return 1.0 / np.sqrt(h)
+
+    def _jacobian_rows(self, z: np.ndarray | None) -> np.ndarray:
+        """the points whose Jacobian rows the Gauss-Newton model needs: the key points, the feet
+        in contact, the pinned points and (given their heights z) the points near the floor"""
+        nk = self.nk
+        parts = [np.arange(nk), nk + self.pin_index]
+        parts += [nk + ids for ids, on in zip(self.foot_points, self.contact) if on]
+        if z is not None:
+            parts.append(nk + np.nonzero(z < 0.002)[0])
+        return np.unique(np.concatenate(parts).astype(int))
+
+    def _excess_curvature(self, P: np.ndarray):
+        """the key points beyond the excess threshold and the Gauss-Newton curvature (3, 3) of
+        their squared excess: n n^T + (u / e) (I - n n^T), n the unit error, u the excess"""
+        o = self.opt
+        if not o.excess_weight:
+            return np.zeros(0, dtype=int), None
+        rows = self.excess_rows
+        r = self.residuals(P)[rows]
+        e = np.sqrt(np.sum(r * r, axis=1))
+        sel = e > o.excess_threshold
+        act, r, e = rows[sel], r[sel], e[sel]
+        if not len(act):
+            return act, None
+        n = r / e[:, None]
+        c = ((e - o.excess_threshold) / e)[:, None, None]
+        nn = n[:, :, None] * n[:, None, :]
+        return act, nn + c * (np.eye(3)[None] - nn)
 
     def gauss_newton(self, x: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                      iterations: int) -> np.ndarray:
@@ -460,10 +554,9 @@ class _Objective:
         f = self.value(x, g)
         lam = None
         for _ in range(iterations):
-            JP, JD = kin.jacobian()
-            Wp = np.zeros((JP.shape[0], 3))
-            Wp[:nk] = self.kp_weight[:, None]
             z = kin.P[nk:, 2] - self.radius
+            JP, JD = kin.jacobian(self._jacobian_rows(z))
+            Wp = np.zeros((JP.shape[0], 3))
             # points at or near the floor: their penalty's curvature (conservative for those
             # just above it, which keeps steps from pushing them through)
             Wp[nk:, 2] += o.penetration_weight * (z < 0.002)
@@ -471,8 +564,16 @@ class _Objective:
                 Wp[nk + self.pin_index, :2] += o.skate_weight
             active = np.any(Wp > 0, axis=1)
             J = JP[active]
-            H = 2.0 * np.einsum("kvi,ki,kui->vu", J, Wp[active], J)
-            H += 2.0 * o.pelvis_weight * np.einsum("kvi,kui->vu", JD, JD)
+            JR = self.residual_jacobian(JP[:nk])
+            act, M = self._excess_curvature(kin.P[:nk])
+            # H = 2 sum_k J_k^T W_k J_k, as one matrix product of the stacked, weighted rows
+            rows = [J * np.sqrt(Wp[active])[:, None, :],
+                    JR * np.sqrt(self.kp_weight)[:, None, None],
+                    math.sqrt(o.pelvis_weight) * JD]
+            if len(act):
+                rows.append(math.sqrt(o.excess_weight) * (JR[act] @ _sqrtm_psd(M)))
+            Jw = np.concatenate([r.transpose(1, 0, 2).reshape(kin.nv, -1) for r in rows], axis=1)
+            H = 2.0 * (Jw @ Jw.T)
             for foot, on in enumerate(self.contact):
                 if on:
                     ids = self.foot_points[foot]
@@ -530,10 +631,18 @@ class _Objective:
         kin.evaluate(x, self.R0)
         P, D = kin.P, kin.D
         GP = np.zeros_like(P)
-        r = P[:nk] - self.targets
+        r = self.residuals(P[:nk])
         wr = self.kp_weight[:, None] * r
         f = float(np.sum(wr * r))
-        GP[:nk] = 2.0 * wr
+        G = 2.0 * wr
+        if o.excess_weight:
+            rows = self.excess_rows
+            e = np.sqrt(np.sum(r[rows] * r[rows], axis=1))
+            u = np.maximum(e - o.excess_threshold, 0.0)
+            if u.any():
+                f += o.excess_weight * float(u @ u)
+                G[rows] += (2.0 * o.excess_weight * u / np.maximum(e, 1e-12))[:, None] * r[rows]
+        GP[:nk] = self.C.T @ G
         rd = D[0] - self.up
         f += o.pelvis_weight * float(rd @ rd)
         GD = (2.0 * o.pelvis_weight * rd)[None]
@@ -561,6 +670,12 @@ class _Objective:
         if grad.size:
             grad[:] = g
         return f
+
+
+def _sqrtm_psd(M: np.ndarray) -> np.ndarray:
+    """symmetric square roots of positive semi-definite matrices M (n, 3, 3)"""
+    w, V = np.linalg.eigh(M)
+    return (V * np.sqrt(np.maximum(w, 0.0))[:, None, :]) @ V.transpose(0, 2, 1)
 
 
 SOFTMIN_WIDTH = 0.002
@@ -630,7 +745,7 @@ def retarget(clip: Clip, character: Articulation | str, *,
         raise MotionError(f"{where}: the clip is {clip.duration:.4g} s long, shorter than one "
                           f"frame at {o.fps:g} fps")
     T = src.frame_count
-    P = src.world_positions()
+    Q, P = clip_forward_kinematics(src.parents, src.local_rot, src.local_pos)
     if not np.all(np.isfinite(P)):
         raise MotionError(f"{where}: joint positions are not finite")
 
@@ -718,6 +833,7 @@ def retarget(clip: Clip, character: Articulation | str, *,
     clip_shoulder_left_rest = _normalize(clip_point("shoulder_l", Ps_rest) - clip_point("shoulder_r", Ps_rest))
     char_shoulder_left = _normalize(char_rest("shoulder_l") - char_rest("shoulder_r"))
     beta: dict[str, float] = {}
+    foot_axis: dict[str, np.ndarray] = {}
     for name, par in tree:
         al = align_of[name]
         if al in ("torso", "head") and rest_upright:
@@ -729,8 +845,13 @@ def retarget(clip: Clip, character: Articulation | str, *,
             lc = _normalize(lc * np.array([1.0, 1.0, 0.0]))
             la = _normalize(la * np.array([1.0, 1.0, 0.0]))
             beta[name] = float(_lean(v_char, la) - _lean(v_clip, lc))
-    # the flat foot: frames where both the ankle and the toe are lowest
+    # the flat foot: frames where both the ankle and the toe are lowest (the floor height);
+    # its pitch: the median over the frames where the ankle and the toe both stand still (the
+    # lowest frames alone are fooled by a stance on the toes or a toe pushed into the floor);
+    # a foot that never stands still in the clip takes the other foot's pitch
     flat_frames: dict[str, np.ndarray] = {}
+    still: dict[str, np.ndarray] = {}
+    dt = 1.0 / o.fps
     for side in "lr":
         za = clip_point(f"ankle_{side}", Ps)[:, 2]
         ha = za - za.min()
@@ -742,10 +863,35 @@ def retarget(clip: Clip, character: Articulation | str, *,
         k = max(1, int(round(0.1 * T)))
         flat_frames[side] = np.argsort(h, kind="stable")[:k]
         if f"toe_{side}" in kept:
-            v = clip_point(f"toe_{side}", Ps) - clip_point(f"ankle_{side}", Ps)
+            stands = np.ones(T, dtype=bool)
+            for name in (f"ankle_{side}", f"toe_{side}"):
+                stands &= _horizontal_speed(clip_point(name, Ps), dt) < 0.5 * o.contact_speed
+            if stands.sum() >= o.min_contact_frames:
+                still[side] = np.nonzero(stands)[0]
+    for side in "lr":
+        if f"toe_{side}" not in kept:
+            continue
+        v = clip_point(f"toe_{side}", Ps) - clip_point(f"ankle_{side}", Ps)
+        other = "r" if side == "l" else "l"
+        if side in still:
+            pitch_flat = float(np.median(_pitch(v[still[side]])))
+        elif other in still:
+            vo = clip_point(f"toe_{other}", Ps) - clip_point(f"ankle_{other}", Ps)
+            pitch_flat = float(np.median(_pitch(vo[still[other]])))
+        else:
             pitch_flat = float(np.median(_pitch(v[flat_frames[side]])))
-            pitch_char = float(_pitch(char_rest(f"toe_{side}") - char_rest(f"ankle_{side}")))
-            beta[f"toe_{side}"] = pitch_flat - pitch_char
+        pitch_char = float(_pitch(char_rest(f"toe_{side}") - char_rest(f"ankle_{side}")))
+        beta[f"toe_{side}"] = pitch_flat - pitch_char
+        # the foot's lateral (flexion) axis, fixed in the clip's foot: the pelvis' lateral axis
+        # in the foot's frame where it stands (or is lowest), made perpendicular to the foot
+        frames = still.get(side, flat_frames[side])
+        qf = Q[:, cidx[f"foot_{side}"]]
+        lat = _normalize(clip_point("hip_l", Ps) - clip_point("hip_r", Ps))
+        loc_v = _normalize(quat_rotate(quat_conj(qf), v))
+        loc_l = quat_rotate(quat_conj(qf), lat)
+        loc_l = loc_l - np.sum(loc_l * loc_v, axis=-1, keepdims=True) * loc_v
+        a = _normalize(np.median(_normalize(loc_l[frames]), axis=0))
+        foot_axis[f"toe_{side}"] = quat_rotate(qf, np.broadcast_to(a, (T, 3)))
 
     # ---- targets -------------------------------------------------------------------------
     targets: dict[str, np.ndarray] = {"mid_hip": clip_point("mid_hip", Ps)}
@@ -761,7 +907,13 @@ def retarget(clip: Clip, character: Articulation | str, *,
             elif al == "head":
                 d = _rotate(d, lateral_sh, beta[name])
             elif al == "foot":
-                d = _rotate(d, _normalize(np.cross(up, d)), beta[name])
+                # about the foot's own lateral axis (a horizontal axis across d would flip
+                # sides when the foot points past the vertical, as at a strong toe-off)
+                ax = foot_axis[name]
+                ax = ax - np.sum(ax * d, axis=-1, keepdims=True) * d
+                bad = np.linalg.norm(ax, axis=-1) < 0.3
+                ax[bad] = np.cross(up, d[bad])
+                d = _rotate(d, _normalize(ax), beta[name])
         length = float(np.linalg.norm(char_rest(name) - char_rest(par)))
         targets[name] = targets[par] + length * d
     # pelvis up: from the mid-hip to the first spine joint well above it (else the shoulders)
@@ -803,7 +955,6 @@ def retarget(clip: Clip, character: Articulation | str, *,
         targets[name] = targets[name] + np.array([0.0, 0.0, dz])
 
     # ---- contacts ------------------------------------------------------------------------
-    dt = 1.0 / o.fps
     contacts = np.zeros((T, 2), dtype=bool)
     for k, side in enumerate("lr"):
         on = np.zeros(T, dtype=bool)
@@ -812,8 +963,7 @@ def retarget(clip: Clip, character: Articulation | str, *,
             pts.append((f"toe_{side}", float(char_rest(f"toe_{side}")[2] - sole[side])))
         for name, h0 in pts:
             X = targets[name]
-            vel = np.gradient(X[:, :2], dt, axis=0) if T > 2 else np.diff(X[:, :2], axis=0, prepend=X[:1, :2]) / dt
-            speed = np.linalg.norm(vel, axis=-1)
+            speed = _horizontal_speed(X, dt)
             on |= (X[:, 2] - h0 < o.contact_height) & (speed < o.contact_speed)
         contacts[:, k] = _clean_contacts(on, o.min_contact_frames)
 
@@ -823,7 +973,17 @@ def retarget(clip: Clip, character: Articulation | str, *,
     points = [char_kp[n] for n in ik_names] + [(int(b), cl[i]) for i, b in enumerate(cb)]
     kin = PoseKinematics(art, points, [(0, np.array([0.0, 0.0, 1.0]))])
     foot_points = [np.array([i for i in range(len(cb)) if cb[i] in foot_groups[side]]) for side in "lr"]
-    objective = _Objective(kin, nk, cr, foot_points, o)
+    if o.relative and "hip_l" in ik_names and "hip_r" in ik_names:
+        # residuals as measured: every key point relative to the mid-hip point; and that point
+        combine = np.eye(nk + 1, nk)
+        mid = np.zeros(nk)
+        mid[[ik_names.index("hip_l"), ik_names.index("hip_r")]] = 0.5
+        combine[:nk] -= mid[None]
+        combine[nk] = mid
+        weights = np.concatenate([np.full(nk, o.keypoint_weight), [o.root_weight]])
+        objective = _Objective(kin, nk, cr, foot_points, o, combine, weights, np.arange(nk))
+    else:
+        objective = _Objective(kin, nk, cr, foot_points, o)
     tgt = np.stack([targets[n] for n in ik_names], axis=1)  # (T, nk, 3)
     nv = art.dof_count
     lower = np.concatenate([[-1e3] * 3, [-0.5] * 3, art.dof_lower[6:]])
@@ -831,6 +991,32 @@ def retarget(clip: Clip, character: Articulation | str, *,
     nlo = nlopt.opt(getattr(nlopt, o.algorithm), nv)
     nlo.set_min_objective(objective)
     nlo.set_ftol_rel(o.ftol)
+
+    def _foot_motion(side):
+        """where a contact foot's touching points (n, 2) at frame t-1 go at t: turned as the
+        clip's foot turns about the vertical (from its joint's rotation, which stays defined when
+        the foot points down), about the point that the clip's foot motion (that turn about the
+        midpoint of the target ankle and toe, and that midpoint's motion) moves least; None
+        without a toe"""
+        if f"toe_{side}" not in kept:
+            return None
+        qf = Q[:, cidx[f"foot_{side}"]]
+        dq = quat_mul(qf[1:], quat_conj(qf[:-1]))
+        dq = dq * np.where(dq[:, 3:4] < 0, -1.0, 1.0)
+        half = np.arctan2(np.linalg.norm(dq[:, :3], axis=-1), dq[:, 3])
+        turn = np.concatenate([[0.0], 2.0 * half * dq[:, 2] / np.maximum(np.sin(half), 1e-12)])
+        centre = 0.5 * (targets[f"ankle_{side}"][:, :2] + targets[f"toe_{side}"][:, :2])
+
+        def move(t, pts):
+            if len(pts) < 2 or abs(turn[t]) < 1e-9:
+                return pts
+            c, s_ = math.cos(turn[t]), math.sin(turn[t])
+            moved = centre[t] + _rot2(pts - centre[t - 1], c, s_)
+            pivot = pts[int(np.argmin(np.linalg.norm(moved - pts, axis=-1)))]
+            return pivot + _rot2(pts - pivot, c, s_)
+        return move
+
+    foot_motion = [_foot_motion(side) for side in "lr"]
 
     # first frame: from the rest pose placed and turned as the target pelvis
     y = lateral_hip[0]
@@ -867,14 +1053,19 @@ def retarget(clip: Clip, character: Articulation | str, *,
             objective.R0 = R0
             objective.xhat = xhat
             objective.wsmooth[:] = o.smooth_weight
-            # pins: the points of a foot in contact now and before that touched the floor before
+            # pins: the points of a foot in contact now and before that touched the floor
+            # before, held where they were; where the clip's foot turns on the floor (a heel or
+            # a toe pivot), turned with it about the one that its motion keeps stillest
             pin_idx, pin_xy = [], []
             for k in range(2):
                 if contacts[t, k] and contacts[t - 1, k]:
                     zprev = prev_points[foot_points[k], 2] - cr[foot_points[k]]
                     touching = foot_points[k][zprev < zprev.min() + 0.005]
+                    xy = prev_points[touching, :2]
+                    if foot_motion[k] is not None:
+                        xy = foot_motion[k](t, xy)
                     pin_idx.extend(touching.tolist())
-                    pin_xy.extend(prev_points[touching, :2].tolist())
+                    pin_xy.extend(xy.tolist())
             objective.pin_index = np.array(pin_idx, dtype=int)
             objective.pin_xy = np.array(pin_xy, dtype=float).reshape(-1, 2)
             x = _solve(objective, nlo, xhat, o.max_eval, lower, upper)
@@ -980,8 +1171,11 @@ def _metrics(art, q, body_pos, body_rot, char_kp, measured, targets, Ps, clip_po
                 i = ids[int(np.argmin(zc[t, ids]))]
                 skate.append(float(np.linalg.norm(world[t, i, :2] - world[t - 1, i, :2])))
     per_point = err.mean(axis=0)
+    t_worst, k_worst = np.unravel_index(int(np.argmax(err)), err.shape)
     return {
         "keypoint_error_m": {"mean": float(err.mean()), "max": float(err.max())},
+        "keypoint_error_worst": {"frame": int(t_worst), "time_s": float(t_worst / o.fps),
+                                 "point": measured[k_worst], "m": float(err[t_worst, k_worst])},
         "keypoint_error_scaled_m": {"mean": float(err_scaled.mean()), "max": float(err_scaled.max())},
         "keypoint_error_by_point_m": {n: float(v) for n, v in zip(measured, per_point)},
         "keypoints": list(measured),
