@@ -26,6 +26,8 @@ COMMANDS = {
     "gradcheck": ("diffwalk.sim.gradcheck", "check simulator gradients against finite differences"),
     "bench": ("diffwalk.bench", "benchmarks (bench sim)"),
     "character": ("diffwalk.character.cli", "summarise a character, export MJCF"),
+    "imitate": ("diffwalk.learn.imitate", "train a controller that performs a motion clip in physics"),
+    "trajopt": ("diffwalk.trajopt.cli", "optimise a periodic gait by direct collocation (CasADi, IPOPT)"),
 }
 
 

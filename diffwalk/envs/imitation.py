@@ -1,0 +1,284 @@
+"""The batched imitation environment: W worlds of one character tracking a looped reference.
+
+One *environment step* is one policy decision of one world: the action is held for
+``frame_skip`` physics steps (SPEC: 5 physics steps at 75 Hz, 1/15 s). ``ImitationEnv.step`` is
+differentiable through the simulator (:class:`~diffwalk.learn.simstep.DecisionSim`) when the
+action or the state requires grad, which is the gradient method's path; otherwise it runs the
+fast non-differentiable path (``Simulator.simulate``), which the Gymnasium wrapper
+(:mod:`diffwalk.envs.vec_env`) and the evaluation use. Both compute observations, losses,
+rewards and terminations with the same functions, so they agree for the same states.
+
+Per step and world it reports:
+
+- ``loss``: the differentiable imitation loss (:class:`~diffwalk.learn.config.LossConfig`);
+- ``reward``: DeepMimic's imitation reward in [0, 1] (``diffwalk.rewards.deepmimic_reward``
+  with its default configuration), -1 where the step terminates the episode (SPEC);
+- ``pose_error``: DiffMimic's pose error [m] (``diffwalk.rewards.pose_error_m``);
+- ``terminated``: SPEC's early termination (a part other than feet and shins on the ground),
+  or the pose error, the root height or the root's horizontal offset beyond the thresholds
+  that trigger DiffMimic's demonstration replay, or a non-finite state;
+- ``truncated``: the episode reached ``episode_seconds``.
+
+Resetting is the caller's business: ``replay(mask)`` puts worlds on the reference at their
+current time (demonstration replay), ``reset(mask)`` starts new episodes (reference state
+initialisation at a random phase when ``random_start``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..character import Articulation
+from ..learn.config import EnvConfig, LossConfig
+from ..learn.observations import Observer
+from ..learn.playback import Playback
+from ..learn.simstep import DecisionSim
+from ..rewards import DeepMimicConfig, PoseState, Skeleton, deepmimic_reward, pose_error_m
+from ..sim.model import Model
+
+
+@dataclass
+class StepResult:
+    loss: torch.Tensor
+    """(W,) differentiable imitation loss"""
+    terms: dict
+    """(W,) loss terms (detached)"""
+    reward: torch.Tensor
+    """(W,) DeepMimic reward, -1 where terminated (detached)"""
+    pose_error: torch.Tensor
+    """(W,) [m] (detached)"""
+    terminated: torch.Tensor
+    """(W,) bool"""
+    truncated: torch.Tensor
+    """(W,) bool"""
+    causes: dict | None = None
+    """(W,) bool per early-termination cause: contact, pose_error, root_height, root_offset, nonfinite"""
+    substates: list | None = None
+    """with ``substates=True``: the q after every physics step of the decision, each (W, nq)"""
+
+
+class ImitationEnv:
+    """W worlds tracking ``playback`` (see the module docstring)."""
+
+    def __init__(self, art: Articulation, playback: Playback, cfg: EnvConfig = EnvConfig(),
+                 loss_cfg: LossConfig = LossConfig(), *, worlds: int = 1, seed: int = 0,
+                 deepmimic: DeepMimicConfig = DeepMimicConfig(), sim_threads: int | None = None):
+        self.art = art
+        self.cfg = cfg
+        self.loss_cfg = loss_cfg
+        self.playback = playback
+        self.worlds = int(worlds)
+        self.dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
+        self.model = Model(art, dtype=cfg.dtype)
+        self.sim = DecisionSim(self.model, substeps=cfg.substeps, frame_skip=cfg.frame_skip,
+                               physics_hz=cfg.physics_hz,
+                               threads=cfg.sim_threads if sim_threads is None else sim_threads)
+        self.observer = Observer(art, self.dtype, cfg.contact_height_m, tuple(cfg.contact_allowed),
+                                 cfg.root_offset_clip_m if cfg.track_root_xy else 0.0)
+        self.skeleton = Skeleton.from_articulation(art)
+        self.deepmimic_cfg = deepmimic
+        self.generator = torch.Generator().manual_seed(int(seed))
+        driven = np.nonzero(np.asarray(art.dof_joint) >= 0)[0]
+        self.driven = torch.as_tensor(driven, dtype=torch.long)
+        self.n_axes = len(driven)
+        self.action_size = art.action_size
+        self.lo = torch.tensor(np.asarray(art.dof_lower)[driven], dtype=self.dtype)
+        self.hi = torch.tensor(np.asarray(art.dof_upper)[driven], dtype=self.dtype)
+        self.mass = torch.tensor(np.asarray(art.body_mass), dtype=self.dtype)
+        self.max_decisions = int(round(cfg.episode_seconds / cfg.decision_seconds))
+        W = self.worlds
+        self.q = torch.zeros(W, art.coord_count, dtype=self.dtype)
+        self.qd = torch.zeros(W, art.dof_count, dtype=self.dtype)
+        self.k = torch.zeros(W, dtype=torch.long)
+        """physics step of the looped reference each world is at"""
+        self.t = torch.zeros(W, dtype=torch.long)
+        """decisions since the episode started"""
+        self.strength = torch.ones(W, art.joint_count, dtype=self.dtype)
+        self._kin = None
+        self.reset(torch.ones(W, dtype=torch.bool))
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self.observer.size
+
+    def close(self):
+        self.sim.close()
+
+    def ref(self, k: torch.Tensor) -> dict:
+        return self.playback.at(k)
+
+    def state_dict(self) -> dict:
+        return {"q": self.q.detach().clone(), "qd": self.qd.detach().clone(), "k": self.k.clone(),
+                "t": self.t.clone(), "strength": self.strength.detach().clone(),
+                "generator": self.generator.get_state()}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.q, self.qd, self.k, self.t = d["q"].clone(), d["qd"].clone(), d["k"].clone(), d["t"].clone()
+        self.strength = d["strength"].clone()
+        self.generator.set_state(d["generator"])
+        self._kin = None
+
+    def set_state(self, q: torch.Tensor, qd: torch.Tensor, k: torch.Tensor, strength: torch.Tensor | None = None):
+        """put every world into a given state (tests, evaluation)"""
+        self.q = q.to(self.dtype).clone()
+        self.qd = qd.to(self.dtype).clone()
+        self.k = torch.as_tensor(k, dtype=torch.long).clone()
+        self.t = torch.zeros_like(self.k)
+        if strength is not None:
+            self.strength = strength.to(self.dtype).clone()
+        self._kin = None
+
+    def detach(self) -> None:
+        """cut the gradient history of the state (between gradient windows)"""
+        self.q = self.q.detach()
+        self.qd = self.qd.detach()
+        self.strength = self.strength.detach()
+        self._kin = None
+
+    def _put_reference(self, mask: torch.Tensor, k: torch.Tensor) -> None:
+        r = self.ref(k)
+        m = mask[:, None]
+        self.q = torch.where(m, r["q"], self.q)
+        self.qd = torch.where(m, r["qd"], self.qd)
+        self.strength = torch.where(m, torch.ones_like(self.strength), self.strength)
+        self._kin = None
+
+    def replay(self, mask: torch.Tensor) -> None:
+        """demonstration replay: the masked worlds take the reference state at their time"""
+        if bool(mask.any()):
+            self._put_reference(mask, self.k)
+
+    def reset(self, mask: torch.Tensor, phase_steps: torch.Tensor | None = None) -> None:
+        """new episodes in the masked worlds: the reference state at a random phase (reference
+        state initialisation; phase 0 when ``random_start`` is off) or at ``phase_steps``"""
+        if not bool(mask.any()):
+            return
+        W = self.worlds
+        if phase_steps is not None:
+            k0 = torch.as_tensor(phase_steps, dtype=torch.long).expand(W)
+        elif self.cfg.random_start:
+            k0 = torch.randint(0, self.playback.frames, (W,), generator=self.generator)
+        else:
+            k0 = torch.zeros(W, dtype=torch.long)
+        self.k = torch.where(mask, k0, self.k)
+        self.t = torch.where(mask, torch.zeros_like(self.t), self.t)
+        self._put_reference(mask, self.k)
+
+    # ------------------------------------------------------------------------------------
+    def kinematics(self) -> dict:
+        if self._kin is None:
+            self._kin = self.observer.kinematics(self.q, self.qd)
+        return self._kin
+
+    def observe(self) -> torch.Tensor:
+        """(W, observation_size), differentiable in the state"""
+        k_next = self.k + self.cfg.frame_skip
+        return self.observer(self.q, self.qd, self.strength, self.kinematics(), self.ref(k_next),
+                             self.playback.phase(self.k))
+
+    def actions_to_control(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """action (W, action_size) in [-1, 1] (clipped) -> drive targets (W, nv), strengths (W, nj)"""
+        a = action.to(self.dtype).clamp(-1.0, 1.0)
+        ax, st = a[:, :self.n_axes], a[:, self.n_axes:]
+        if self.cfg.residual:
+            base = self.ref(self.k + self.cfg.target_lookahead)["q"][:, 7:][:, self.driven - 6]
+            tg = torch.minimum(torch.maximum(base + self.cfg.residual_scale * ax, self.lo), self.hi)
+            strength = (self.cfg.strength_base + st).clamp(0.0, 1.0)
+        else:
+            tg = self.lo + (ax + 1.0) * 0.5 * (self.hi - self.lo)
+            strength = (st + 1.0) * 0.5
+        target = torch.zeros(a.shape[0], self.art.dof_count, dtype=self.dtype)
+        target = target.index_copy(1, self.driven, tg)
+        return target, strength
+
+    def step(self, action: torch.Tensor, *, substates: bool = False) -> StepResult:
+        """one decision of every world (differentiable when the action or the state needs grad)"""
+        target, strength = self.actions_to_control(action)
+        subs = None
+        if substates:
+            q, qd = self.q.detach(), self.qd.detach()
+            subs = []
+            with torch.no_grad():
+                for _ in range(self.cfg.frame_skip):
+                    q, qd = self.sim.step_nograd(q, qd, target.detach(), strength.detach(), physics_steps=1)
+                    subs.append(q)
+        else:
+            q, qd = self.sim.step(self.q, self.qd, target, strength)
+        self.q, self.qd, self.strength = q, qd, strength
+        self.k = self.k + self.cfg.frame_skip
+        self.t = self.t + 1
+        self._kin = None
+        kin = self.kinematics()
+        ref = self.ref(self.k)
+        loss, terms = self.imitation_loss(kin, ref, action)
+        with torch.no_grad():
+            pe = pose_error_m(kin["body_pos"].detach(), ref["body_pos"])
+            finite = torch.isfinite(q.detach()).all(1) & torch.isfinite(qd.detach()).all(1)
+            dh = (q.detach()[:, 2] - ref["q"][:, 2]).abs()
+            dxy = torch.linalg.vector_norm(q.detach()[:, :2] - ref["q"][:, :2], dim=-1)
+            causes = {"nonfinite": ~finite | ~torch.isfinite(pe), "pose_error": pe > self.cfg.reset_pose_error_m,
+                      "root_height": dh > self.cfg.reset_root_height_m,
+                      "root_offset": (dxy > self.cfg.reset_root_offset_m) & self.cfg.track_root_xy}
+            if self.cfg.terminate_on_contact:
+                causes["contact"] = self.observer.bad_contact({k: v.detach() for k, v in kin.items()})
+            term = torch.zeros_like(causes["nonfinite"])
+            for c in causes.values():
+                term = term | c
+            reward = torch.where(term, torch.full_like(pe, -1.0), self.deepmimic(kin, ref)[0])
+            trunc = (self.t >= self.max_decisions) & ~term
+        return StepResult(loss=loss, terms=terms, reward=reward, pose_error=pe, terminated=term, truncated=trunc,
+                          causes=causes, substates=subs)
+
+    # ------------------------------------------------------------------------------------
+    def pose_states(self, kin: dict, ref: dict, q=None, qd=None) -> tuple[PoseState, PoseState]:
+        m = self.mass
+        q = self.q if q is None else q
+        qd = self.qd if qd is None else qd
+
+        def com(v):
+            return (v * m[None, :, None]).sum(1) / m.sum()
+
+        sim = PoseState(body_pos=kin["body_pos"], body_quat=kin["body_quat"], body_vel=kin["com_vel"],
+                        body_angvel=kin["body_angvel"], q=q, qd=qd, com_pos=com(kin["com_pos"]),
+                        com_vel=com(kin["com_vel"]))
+        refs = PoseState(body_pos=ref["body_pos"], body_quat=ref["body_quat"], body_vel=ref["body_vel"],
+                         body_angvel=ref["body_angvel"], q=ref["q"], qd=ref["qd"], com_pos=None,
+                         com_vel=ref["com_vel"])
+        return sim, refs
+
+    def deepmimic(self, kin: dict, ref: dict, q=None, qd=None):
+        """DeepMimic's reward (W,) and its terms, without gradient"""
+        with torch.no_grad():
+            kin = {k: v.detach() for k, v in kin.items()}
+            q = (self.q if q is None else q).detach()
+            qd = (self.qd if qd is None else qd).detach()
+            sim, refs = self.pose_states(kin, ref, q, qd)
+            return deepmimic_reward(sim, refs, self.skeleton, self.deepmimic_cfg)
+
+    def imitation_loss(self, kin: dict, ref: dict, action: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """the differentiable loss (W,) of LossConfig and its terms (detached)"""
+        c = self.loss_cfg
+        bp, rp = kin["body_pos"], ref["body_pos"]
+        rel = (bp[:, 1:] - bp[:, :1]) - (rp[:, 1:] - rp[:, :1])
+        pos = torch.sqrt((rel * rel).sum(-1) + 1e-6).mean(1)
+        dot = (kin["body_quat"] * ref["body_quat"]).sum(-1)
+        rot = (1.0 - dot * dot).mean(1)
+        dv = kin["com_vel"] - ref["body_vel"]
+        vel = (dv * dv).sum(-1).mean(1)
+        dz = bp[:, 0, 2] - rp[:, 0, 2]
+        root_h = torch.sqrt(dz * dz + 1e-6)
+        drv = self.qd[:, 0:3] - ref["qd"][:, 0:3]
+        root_vel = (drv * drv).sum(-1)
+        dxy = bp[:, 0, :2] - rp[:, 0, :2]
+        root_xy = torch.sqrt((dxy * dxy).sum(-1) + 1e-4)
+        act = (action * action).mean(-1)
+        w_xy = c.root_xy if self.cfg.track_root_xy else 0.0
+        loss = (c.pos * pos + c.rot * rot + c.vel * vel + c.root_height * root_h + c.root_vel * root_vel
+                + w_xy * root_xy + c.action * act)
+        terms = {"pos": pos, "rot": rot, "vel": vel, "root_height": root_h, "root_vel": root_vel,
+                 "root_xy": root_xy, "action": act}
+        return loss, {k: v.detach() for k, v in terms.items()}

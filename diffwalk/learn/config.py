@@ -1,0 +1,317 @@
+"""Configuration of ``diffwalk imitate``: frozen dataclasses that reject unknown keys.
+
+``ImitateConfig.from_dict`` builds the whole tree from a mapping (a YAML or JSON file, or the
+command line's overrides); an unknown key anywhere raises :class:`ConfigError` naming the
+path and listing the known keys (the rewards' :class:`~diffwalk.rewards.config.ConfigBase`).
+``to_dict`` gives the resolved configuration that a run directory stores as ``config.yaml``
+and ``config.json``.
+
+Units: seconds, metres, radians. One *environment step* is one policy decision of one world:
+``frame_skip`` physics steps (SPEC: 5 at 75 Hz, 1/15 s of simulated time) with the action held.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from ..rewards.config import ConfigBase, ConfigError
+
+__all__ = ["ConfigError", "EnvConfig", "LossConfig", "PolicyConfig", "GradientConfig", "PPOConfig", "EvalConfig",
+           "ImitateConfig", "quick_config", "save_config"]
+
+
+def _positive(owner, name, v, integer=False, allow_zero=False):
+    if integer and (isinstance(v, bool) or not isinstance(v, int)):
+        raise ConfigError(f"{owner}.{name}: expected an integer, got {v!r}")
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or v != v or (v < 0 if allow_zero else v <= 0):
+        raise ConfigError(f"{owner}.{name}: must be {'>= 0' if allow_zero else '> 0'}, got {v!r}")
+
+
+@dataclass(frozen=True)
+class EnvConfig(ConfigBase):
+    """The imitation environment: control, action mapping, resets and termination."""
+
+    physics_hz: float = 75.0
+    """physics steps per second (SPEC: 75)"""
+    substeps: int = 8
+    """substeps per physics step"""
+    frame_skip: int = 5
+    """physics steps per decision (SPEC: 5, a decision at 15 Hz)"""
+    residual: bool = True
+    """PD-target residual policy: drive target = reference pose + residual_scale * action
+    (False: SPEC's absolute mapping of [-1, 1] to each axis' limits)"""
+    residual_scale: float = 0.5
+    """[rad] per unit of action around the reference pose"""
+    target_lookahead: int = 10
+    """the residual's base: the reference pose this many physics steps after the decision starts"""
+    strength_base: float = 1.0
+    """drive strength (0..1) at action 0 of a strength axis in the residual mapping"""
+    reset_pose_error_m: float = 0.2
+    """demonstration replay / early termination when the pose error exceeds this [m]
+    (DiffMimic's walk threshold: 0.2 m)"""
+    reset_root_height_m: float = 0.25
+    """... or when the root height differs from the reference's by more [m]"""
+    reset_root_offset_m: float = 2.0
+    """... or when the root is farther than this from the reference's root horizontally [m]
+    (beyond the observation's clip, so the policy learns to walk back to the path)"""
+    terminate_on_contact: bool = True
+    """SPEC's early termination: a part other than the allowed ones touches the ground"""
+    contact_allowed: tuple[str, ...] = ("foot", "shin", "toe")
+    """name fragments of the parts that may touch the ground"""
+    contact_height_m: float = 0.01
+    """a part touches the ground when its lowest point is below this height [m]"""
+    episode_seconds: float = 20.0
+    """episodes are cut (truncated) after this much simulated time"""
+    random_start: bool = True
+    """reference state initialisation: start at a random phase of the clip (False: phase 0)"""
+    root_offset_clip_m: float = 0.5
+    """the observed horizontal offset of the reference root is clipped to this length [m]"""
+    track_root_xy: bool = True
+    """follow the reference's horizontal root path: observe the offset to it, replay beyond
+    ``reset_root_offset_m`` and weigh ``loss.root_xy``; False: the path is free (the pose
+    error, which is root-relative, does not see it) and the offset observation is zero"""
+    sim_threads: int = 2
+    """threads (cores) that step the worlds in parallel chunks"""
+    dtype: str = "float32"
+
+    def __post_init__(self):
+        n = type(self).__name__
+        for k in ("physics_hz", "residual_scale", "reset_pose_error_m", "reset_root_height_m", "reset_root_offset_m",
+                  "episode_seconds",
+                  "contact_height_m", "root_offset_clip_m"):
+            _positive(n, k, getattr(self, k))
+        for k in ("substeps", "frame_skip", "sim_threads"):
+            _positive(n, k, getattr(self, k), integer=True)
+        _positive(n, "target_lookahead", self.target_lookahead, integer=True, allow_zero=True)
+        if not 0.0 <= self.strength_base <= 1.0:
+            raise ConfigError(f"{n}.strength_base: must be in [0, 1], got {self.strength_base!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"{n}.dtype: expected float32 or float64, got {self.dtype!r}")
+
+    @property
+    def decision_seconds(self) -> float:
+        return self.frame_skip / self.physics_hz
+
+
+@dataclass(frozen=True)
+class LossConfig(ConfigBase):
+    """The differentiable imitation loss of the gradient method (per decision, per world).
+
+    ``loss = pos * mean_b |d rel_b| + rot * mean_b (1 - <q_b, q_ref_b>^2) + vel * mean_b |d v_b|^2
+    + root_height * |d h| + root_vel * |d v_root|^2 + root_xy * |d xy_root| + action * |a|^2``,
+    rel_b: body positions relative to the root (world axes, the pose error's quantity)."""
+
+    pos: float = 1.0
+    """[1/m] root-relative body position error (DiffMimic's pose error, smoothed at 0)"""
+    rot: float = 0.2
+    """body orientation error (1 - cos^2 of half the angle)"""
+    vel: float = 0.005
+    """[s^2/m^2] body centre-of-mass velocity error"""
+    root_height: float = 1.0
+    """[1/m]"""
+    root_vel: float = 0.01
+    """[s^2/m^2]"""
+    root_xy: float = 0.2
+    """[1/m] horizontal root position error (following the reference's path), smoothed at 0"""
+    action: float = 0.001
+    """squared action magnitude (residuals)"""
+
+    def __post_init__(self):
+        for k in self.known_keys():
+            _positive(type(self).__name__, k, getattr(self, k), allow_zero=True)
+
+
+@dataclass(frozen=True)
+class PolicyConfig(ConfigBase):
+    """The MLP policy (both methods)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    activation: str = "elu"
+    """elu, tanh or relu"""
+    output_init_scale: float = 0.01
+    """gain of the last layer's initial weights: the residual policy starts near the reference"""
+    log_std_init: float = -1.0
+    """PPO's initial log standard deviation of the Gaussian action"""
+    obs_clip: float = 10.0
+    """normalised observations are clipped to this many standard deviations"""
+
+    def __post_init__(self):
+        n = type(self).__name__
+        if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h <= 0 for h in self.hidden):
+            raise ConfigError(f"{n}.hidden: expected a list of positive integers, got {self.hidden!r}")
+        if self.activation not in ("elu", "tanh", "relu"):
+            raise ConfigError(f"{n}.activation: expected elu, tanh or relu, got {self.activation!r}")
+        _positive(n, "obs_clip", self.obs_clip)
+        _positive(n, "output_init_scale", self.output_init_scale)
+
+
+@dataclass(frozen=True)
+class GradientConfig(ConfigBase):
+    """Trajectory gradients through the simulator with demonstration replay (DiffMimic-style,
+    short windows as in SHAC without a critic)."""
+
+    worlds: int = 64
+    horizon: int = 8
+    """decisions per gradient window (each window continues the worlds' previous state)"""
+    lr: float = 1e-3
+    lr_final: float = 1e-4
+    """cosine decay of the learning rate to this over the run"""
+    grad_clip: float = 1.0
+    """global norm to which the policy gradient is clipped"""
+    max_env_steps: int = 160_000
+    """stop after this many environment steps (decisions of all worlds)"""
+    max_minutes: float = 28.0
+    """... or after this much wall time"""
+    eval_every: int = 50
+    """iterations between evaluations (pose error of a looped playback)"""
+    eval_seconds: float = 10.0
+    """simulated seconds of the periodic evaluations (the final one uses EvalConfig)"""
+    checkpoint_every: int = 25
+    """iterations between checkpoints"""
+    weight_decay: float = 0.0
+    action_noise: float = 0.1
+    """standard deviation of Gaussian noise on the training worlds' actions (robustness)"""
+
+    def __post_init__(self):
+        n = type(self).__name__
+        _positive(n, "action_noise", self.action_noise, allow_zero=True)
+        for k in ("worlds", "horizon", "max_env_steps", "eval_every", "checkpoint_every"):
+            _positive(n, k, getattr(self, k), integer=True)
+        for k in ("lr", "lr_final", "grad_clip", "max_minutes", "eval_seconds"):
+            _positive(n, k, getattr(self, k))
+        _positive(n, "weight_decay", self.weight_decay, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class PPOConfig(ConfigBase):
+    """The PPO baseline (stable-baselines3) on the same simulator, observations and actions;
+    reward: DeepMimic's imitation reward per decision (-1 at early termination)."""
+
+    worlds: int = 64
+    n_steps: int = 32
+    """decisions per world per rollout"""
+    batch_size: int = 512
+    n_epochs: int = 5
+    lr: float = 3e-4
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    max_grad_norm: float = 0.5
+    max_env_steps: int = 2_000_000
+    max_minutes: float = 30.0
+    eval_every_steps: int = 50_000
+
+    def __post_init__(self):
+        n = type(self).__name__
+        for k in ("worlds", "n_steps", "batch_size", "n_epochs", "max_env_steps", "eval_every_steps"):
+            _positive(n, k, getattr(self, k), integer=True)
+        for k in ("lr", "gamma", "gae_lambda", "clip_range", "max_grad_norm", "max_minutes"):
+            _positive(n, k, getattr(self, k))
+        _positive(n, "ent_coef", self.ent_coef, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class EvalConfig(ConfigBase):
+    """The final evaluation: looped playback from the clip's start pose, deterministic policy,
+    no resets; the pose error is averaged over every physics step of it."""
+
+    seconds: float = 20.0
+    """simulated seconds (the issue: at least 20)"""
+    fall_height_m: float = 0.5
+    """a fall: the root below this height or a disallowed part on the ground"""
+    preview_frames: int = 6
+
+    def __post_init__(self):
+        _positive(type(self).__name__, "seconds", self.seconds)
+        _positive(type(self).__name__, "preview_frames", self.preview_frames, integer=True)
+
+
+@dataclass(frozen=True)
+class ImitateConfig(ConfigBase):
+    """Everything a run of ``diffwalk imitate`` depends on."""
+
+    clip: str = "mocap/walk.bvh"
+    character: str = "walker"
+    method: str = "gradient"
+    """gradient, ppo or both"""
+    seed: int = 0
+    threads: int = 1
+    """torch intra-op threads (the simulator's threads: env.sim_threads)"""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    gradient: GradientConfig = field(default_factory=GradientConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self):
+        n = type(self).__name__
+        if self.method not in ("gradient", "ppo", "both"):
+            raise ConfigError(f"{n}.method: expected gradient, ppo or both, got {self.method!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ConfigError(f"{n}.seed: expected an integer, got {self.seed!r}")
+        _positive(n, "threads", self.threads, integer=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        def conv(x):
+            if isinstance(x, tuple):
+                return [conv(v) for v in x]
+            if isinstance(x, dict):
+                return {k: conv(v) for k, v in x.items()}
+            return x
+
+        return conv(dataclasses.asdict(self))
+
+    def override(self, changes: Mapping[str, Any]) -> "ImitateConfig":
+        """A copy with dotted-key changes (``{"gradient.lr": 3e-4}``), checked like from_dict."""
+        d = self.to_dict()
+        for key, value in changes.items():
+            parts = key.split(".")
+            cur = d
+            for p in parts[:-1]:
+                if p not in cur or not isinstance(cur[p], dict):
+                    raise ConfigError(f"ImitateConfig: unknown section {key!r}")
+                cur = cur[p]
+            if parts[-1] not in cur:
+                raise ConfigError(f"ImitateConfig: unknown key {key!r}; known keys there: {', '.join(cur)}")
+            cur[parts[-1]] = value
+        return ImitateConfig.from_dict(d)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "ImitateConfig":
+        p = Path(path)
+        try:
+            data = yaml.safe_load(p.read_text())
+        except (OSError, yaml.YAMLError) as e:
+            raise ConfigError(f"{p}: cannot read the configuration: {e}") from None
+        return cls.from_dict(data or {}, where=str(p))
+
+
+def quick_config(cfg: ImitateConfig) -> ImitateConfig:
+    """``--quick``: a small run that finishes within a few minutes and writes every output."""
+    return cfg.override({
+        "gradient.worlds": 16, "gradient.horizon": 6, "gradient.max_env_steps": 6_000,
+        "gradient.max_minutes": 2.0, "gradient.eval_every": 20, "gradient.eval_seconds": 2.0,
+        "gradient.checkpoint_every": 20,
+        "ppo.worlds": 16, "ppo.n_steps": 16, "ppo.batch_size": 128, "ppo.n_epochs": 2, "ppo.max_env_steps": 4_096,
+        "ppo.max_minutes": 1.0, "ppo.eval_every_steps": 2_048,
+        "eval.seconds": 20.0,
+    })
+
+
+def save_config(cfg: ImitateConfig, out_dir: str | os.PathLike) -> None:
+    """config.yaml and config.json (atomically)"""
+    d = cfg.to_dict()
+    out = Path(out_dir)
+    for name, text in (("config.yaml", yaml.safe_dump(d, sort_keys=False)), ("config.json", json.dumps(d, indent=1))):
+        tmp = out / f".{name}.tmp"
+        tmp.write_text(text)
+        os.replace(tmp, out / name)

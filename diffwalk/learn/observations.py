@@ -1,0 +1,157 @@
+"""SPEC's observation adapted to imitation, batched and differentiable in torch.
+
+Everything is expressed in the character's *heading frame*: a yaw-only frame at the root whose
+x axis is the root's forward (x) axis flattened onto the ground (SPEC's "orientation frame";
+for imitation the reference takes the place of the walk target). Per world, in this order:
+
+====================================  ==================  ==================================
+group                                 size                what
+====================================  ==================  ==================================
+root                                  13                  height [m]; root orientation in the
+                                                          heading frame (first two columns of
+                                                          its matrix, 6); root linear velocity
+                                                          [m/s] and angular velocity [rad/s]
+                                                          in the heading frame (3 + 3)
+per body part (SPEC)                  10 * nb             ground contact (0/1), centre-of-mass
+                                                          velocity (3), angular velocity (3),
+                                                          position relative to the root (3)
+per driven joint (SPEC)               5 * nj              local rotation (quaternion, w >= 0)
+                                                          and current strength (0..1)
+phase                                 2                   sin, cos of 2 pi phase of the clip
+reference's next pose                 3 (nb - 1) + 10     the reference at the end of the
+                                      + nh + 2            decision: body positions relative to
+                                                          its root (3 per non-root body), its
+                                                          root height, orientation (6) and
+                                                          velocity (3) in *this* character's
+                                                          heading frame, its hinge angles
+                                                          (nh), its root's horizontal offset
+                                                          from this root (2, clipped)
+====================================  ==================  ==================================
+
+(nb bodies, nj driven joints, nh hinge axes; the walker: 13 + 160 + 65 + 2 + 45 + 10 + 26 + 2
+= 323.) The SPEC's goal terms (goal velocity, target direction and position) have no meaning
+when imitating and are replaced by the reference terms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..character import Articulation
+from ..rewards.quat import heading_frame, quat_conj, quat_mul, quat_rotate, rotate_z_inv
+from ..sim.model import contact_points
+from .kinematics import LevelKinematics
+
+
+def observation_size(art: Articulation) -> int:
+    nb, nj, nh = art.body_count, art.joint_count, art.hinge_count
+    return 13 + 10 * nb + 5 * nj + 2 + 3 * (nb - 1) + 10 + nh + 2
+
+
+def observation_groups(art: Articulation) -> list[tuple[str, int]]:
+    """(name, size) of the observation's groups, in order"""
+    nb, nj, nh = art.body_count, art.joint_count, art.hinge_count
+    return [("root", 13), ("contact", nb), ("body_vel", 3 * nb), ("body_angvel", 3 * nb), ("body_pos", 3 * nb),
+            ("joint_rot", 4 * nj), ("strength", nj), ("phase", 2), ("ref_body_pos", 3 * (nb - 1)),
+            ("ref_root", 10), ("ref_hinges", nh), ("ref_root_offset", 2)]
+
+
+FORWARD = (1.0, 0.0, 0.0)
+"""the root's forward axis in its body frame"""
+
+
+class Observer:
+    """Kinematics, contacts and observations of one character (see the module docstring)."""
+
+    def __init__(self, art: Articulation, dtype=torch.float32, contact_height_m: float = 0.01,
+                 contact_allowed: tuple[str, ...] = ("foot", "shin", "toe"), root_offset_clip_m: float = 0.5):
+        """``root_offset_clip_m`` 0: the offset to the reference's root is observed as zero"""
+        self.art = art
+        self.dtype = dtype
+        self.kin = LevelKinematics(art, dtype=dtype)
+        cb, cl, cr = contact_points(art)
+        self.cp_body = torch.as_tensor(cb, dtype=torch.long)
+        self.cp_local = torch.tensor(cl, dtype=dtype)
+        self.cp_radius = torch.tensor(cr, dtype=dtype)
+        self.contact_height_m = contact_height_m
+        self.parent = torch.as_tensor(np.array(art.body_parent), dtype=torch.long)
+        self.joint_body = torch.as_tensor(np.array(art.joint_body), dtype=torch.long)
+        self.allowed = torch.tensor([any(f in n for f in contact_allowed) for n in art.body_names])
+        self.mass = torch.tensor(np.asarray(art.body_mass), dtype=dtype)
+        self.root_offset_clip_m = root_offset_clip_m
+        self.size = observation_size(art)
+
+    # ------------------------------------------------------------------------------------
+    def kinematics(self, q: torch.Tensor, qd: torch.Tensor) -> dict[str, torch.Tensor]:
+        """body_pos, body_quat, com_pos, com_vel (per body), body_angvel, world frame"""
+        return self.kin(q, qd)
+
+    def lowest_point(self, k: dict[str, torch.Tensor]) -> torch.Tensor:
+        """height of each body's lowest contact point [m], (W, nb); +inf for bodies without any"""
+        pos = k["body_pos"][:, self.cp_body]  # (W, ncp, 3)
+        rot = k["body_quat"][:, self.cp_body]
+        z = (pos + quat_rotate(rot, self.cp_local.expand_as(pos)))[..., 2] - self.cp_radius
+        W, nb = pos.shape[0], self.art.body_count
+        out = torch.full((W, nb), float("inf"), dtype=z.dtype)
+        return out.scatter_reduce(1, self.cp_body.expand(W, -1), z, reduce="amin", include_self=True)
+
+    def contacts(self, k: dict[str, torch.Tensor]) -> torch.Tensor:
+        """(W, nb) 1.0 where the body touches the ground (no gradient)"""
+        return (self.lowest_point(k).detach() < self.contact_height_m).to(self.dtype)
+
+    def bad_contact(self, k: dict[str, torch.Tensor]) -> torch.Tensor:
+        """(W,) bool: a part that may not touch the ground does (SPEC's early termination)"""
+        c = self.contacts(k) > 0
+        return (c & ~self.allowed[None]).any(1)
+
+    # ------------------------------------------------------------------------------------
+    def __call__(self, q: torch.Tensor, qd: torch.Tensor, strength: torch.Tensor, k: dict[str, torch.Tensor],
+                 ref: dict[str, torch.Tensor], phase: torch.Tensor) -> torch.Tensor:
+        """The observation (W, size). ``k``: this state's kinematics; ``ref``: the reference at the
+        end of the decision (Playback.at); ``phase`` (W,) in [0, 1)."""
+        W = q.shape[0]
+        root_q = k["body_quat"][:, 0]
+        c, s = heading_frame(root_q, FORWARD)
+        root_pos = k["body_pos"][:, 0]
+
+        def h(v):  # world vector -> heading frame
+            return rotate_z_inv(c, s, v)
+
+        def orient6(quat):
+            ex = torch.tensor([1.0, 0.0, 0.0], dtype=quat.dtype).expand(quat.shape[:-1] + (3,))
+            ey = torch.tensor([0.0, 1.0, 0.0], dtype=quat.dtype).expand(quat.shape[:-1] + (3,))
+            return torch.cat([h(quat_rotate(quat, ex)), h(quat_rotate(quat, ey))], -1)
+
+        root_vel = h(qd[:, 0:3])
+        root_angvel = h(k["body_angvel"][:, 0])
+        parts = [root_pos[:, 2:3], orient6(root_q), root_vel, root_angvel]
+        parts.append(self.contacts(k))
+        parts.append(h(k["com_vel"]).reshape(W, -1))
+        parts.append(h(k["body_angvel"]).reshape(W, -1))
+        parts.append(h(k["body_pos"] - root_pos[:, None]).reshape(W, -1))
+        bq = k["body_quat"]
+        jb = self.joint_body
+        local = quat_mul(quat_conj(bq[:, self.parent[jb]]), bq[:, jb])
+        local = torch.where(local[..., 3:4] < 0, -local, local)
+        parts.append(local.reshape(W, -1))
+        parts.append(strength)
+        ang = 2 * np.pi * phase.to(q.dtype)
+        parts.append(torch.stack([torch.sin(ang), torch.cos(ang)], -1))
+        rpos = ref["body_pos"]
+        parts.append(h(rpos[:, 1:] - rpos[:, :1]).reshape(W, -1))
+        rq = ref["q"]
+        parts.append(rq[:, 2:3])
+        parts.append(orient6(ref["body_quat"][:, 0]))
+        parts.append(h(ref["qd"][:, 0:3]))
+        parts.append(rq[:, 7:])
+        off = h(rpos[:, 0] - root_pos)[:, :2]
+        lim = self.root_offset_clip_m
+        if lim > 0:
+            n = off.norm(dim=-1, keepdim=True)
+            parts.append(off * torch.clamp(lim / (n + 1e-9), max=1.0))
+        else:  # the root path is not tracked
+            parts.append(torch.zeros_like(off))
+        obs = torch.cat(parts, -1)
+        assert obs.shape[1] == self.size, (obs.shape, self.size)
+        return obs

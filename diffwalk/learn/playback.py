@@ -1,0 +1,222 @@
+"""Looped playback of a Reference at the physics rate, as torch tables.
+
+A reference clip is one cycle of ``T`` frames whose last frame is taken to coincide with the
+first frame of the next cycle (DeepMimic's convention for its looping walk: the period is
+``(T - 1) / fps``). Mocap cycles never close exactly (``mocap/README.md``: the walk's last
+frame differs from its first by 7 degrees at the root and 29 at a shoulder), so the seam is
+blended: the mismatch of every coordinate but the horizontal root position -- hinge angles,
+root height, root tilt and heading -- is spread linearly over the cycle, which makes the
+looped motion continuous. Playback then repeats the blended cycle, each repetition moved by
+the cycle's horizontal root displacement (no turning: the heading is the same every cycle).
+
+A reference that is not flagged as a loop (a walk with a start, several steps and an end) is
+first cut to its best cycle: the pair of frames, at least ``min_cycle_seconds`` apart, whose
+poses (body positions relative to the root, in the root's heading frame, and their velocities)
+differ least; that segment is then blended and looped like a cycle.
+
+The blended cycle is resampled to the physics rate (75 Hz) with an integer number of frames
+``N`` (the period is stretched by less than half a physics step), and every quantity the
+observations, losses and rewards read is tabulated once: ``q``, ``qd``, body positions,
+orientations, centre-of-mass velocities, angular velocities and the phase. ``at(k)`` looks up
+physics step ``k`` (an int tensor, any shape) of the endless looped playback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation, Slerp
+
+from ..character import Articulation
+from ..motion.reference import Reference
+from ..sim.torch_bridge import TorchKinematics
+
+
+def _yaw(quat: np.ndarray) -> np.ndarray:
+    """heading angle of the x axis of (x, y, z, w) quaternions, (...,)"""
+    fwd = Rotation.from_quat(quat.reshape(-1, 4)).apply([1.0, 0.0, 0.0])
+    return np.arctan2(fwd[:, 1], fwd[:, 0]).reshape(quat.shape[:-1])
+
+
+def blend_cycle(ref: Reference) -> tuple[np.ndarray, np.ndarray, float]:
+    """One closed cycle of generalized coordinates at the reference's frames.
+
+    Returns (q (T, nq) with q[T-1] equal to the start of the next cycle, displacement (3,)
+    of the root per cycle [m] with z = 0, period [s])."""
+    q = np.array(ref.q, dtype=float)
+    T = len(q)
+    period = (T - 1) / ref.fps
+    s = np.arange(T) / (T - 1)  # 0 at the first frame, 1 at the last
+    rot = Rotation.from_quat(q[:, 3:7])
+    yaw0, yaw1 = _yaw(q[0, 3:7]), _yaw(q[-1, 3:7])
+    dyaw = np.arctan2(np.sin(yaw0 - yaw1), np.cos(yaw0 - yaw1))
+    # heading: remove the cycle's net turn of the root orientation, spread over the cycle (the
+    # path of the root is kept: a walk's heading wobbles while its path goes straight)
+    turn = Rotation.from_euler("z", (s * dyaw)[:, None])
+    root_xy = q[:, :3]
+    rot = turn * rot
+    # tilt of the root relative to its heading: blend the last frame's onto the first's
+    def heading_free(r):
+        y = _yaw(r.as_quat())
+        return Rotation.from_euler("z", -y[:, None]) * r, y
+
+    tilt, y = heading_free(rot)
+    tilt_err = (tilt[0] * tilt[-1].inv()).as_rotvec()  # rotates the last tilt onto the first
+    tilt = Rotation.from_rotvec(s[:, None] * tilt_err[None]) * tilt
+    rot = Rotation.from_euler("z", y[:, None]) * tilt
+    # heading of the last frame equals the first's; hinge angles and height are blended linearly
+    out = q.copy()
+    out[:, :3] = root_xy
+    out[:, 3:7] = rot.as_quat()
+    out[:, 2] = q[:, 2] + s * (q[0, 2] - q[-1, 2])
+    out[:, 7:] = q[:, 7:] + s[:, None] * (q[0, 7:] - q[-1, 7:])[None]
+    disp = out[-1, :3] - out[0, :3]
+    disp[2] = 0.0
+    out[-1, 2] = out[0, 2]
+    for t in range(1, T):
+        if np.dot(out[t, 3:7], out[t - 1, 3:7]) < 0:
+            out[t, 3:7] *= -1
+    return out, disp, period
+
+
+def resample_cycle(q: np.ndarray, period: float, hz: float) -> tuple[np.ndarray, int]:
+    """The closed cycle ``q`` (T, nq) resampled to N = round(period * hz) frames at ``hz``
+    (the frame N, the next cycle's first, is left out). Returns (q (N, nq), N)."""
+    T = len(q)
+    N = max(2, int(round(period * hz)))
+    src_t = np.linspace(0.0, 1.0, T)
+    dst_t = np.arange(N) / N
+    out = np.zeros((N, q.shape[1]))
+    for i in (0, 1, 2):
+        out[:, i] = np.interp(dst_t, src_t, q[:, i])
+    out[:, 7:] = np.stack([np.interp(dst_t, src_t, q[:, 7 + j]) for j in range(q.shape[1] - 7)], 1) \
+        if q.shape[1] > 7 else out[:, 7:]
+    out[:, 3:7] = Slerp(src_t, Rotation.from_quat(q[:, 3:7]))(dst_t).as_quat()
+    return out, N
+
+
+@dataclass
+class Playback:
+    """Endless looped playback of a reference at the physics rate (torch tables)."""
+
+    q: torch.Tensor
+    """(N, nq) one cycle of generalized coordinates"""
+    qd: torch.Tensor
+    """(N, nv) their velocities (periodic central differences)"""
+    body_pos: torch.Tensor
+    """(N, nb, 3) body frame origins [m]"""
+    body_quat: torch.Tensor
+    """(N, nb, 4) body orientations (x, y, z, w)"""
+    body_vel: torch.Tensor
+    """(N, nb, 3) body centre-of-mass velocities [m/s]"""
+    body_angvel: torch.Tensor
+    """(N, nb, 3) body angular velocities [rad/s]"""
+    com_vel: torch.Tensor
+    """(N, 3) whole-body centre-of-mass velocity [m/s]"""
+    displacement: torch.Tensor
+    """(3,) root displacement per cycle [m]"""
+    hz: float
+    """frames per second of the tables (the physics rate)"""
+    source: str = ""
+    cycle: tuple[int, int] = (0, 0)
+    """first and last frame of the reference that make the cycle"""
+
+    @property
+    def frames(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def period(self) -> float:
+        return self.frames / self.hz
+
+    def phase(self, k: torch.Tensor) -> torch.Tensor:
+        """phase in [0, 1) of physics step k"""
+        return (k % self.frames).to(self.q.dtype) / self.frames
+
+    def at(self, k: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The reference at physics steps ``k`` (int tensor (W,)): q, qd, body_pos, body_quat,
+        body_vel, body_angvel, com_vel, each with a leading W; positions moved by whole cycles."""
+        k = torch.as_tensor(k, dtype=torch.long)
+        i = k % self.frames
+        cyc = torch.div(k, self.frames, rounding_mode="floor").to(self.q.dtype)
+        off = cyc[:, None] * self.displacement[None]
+        q = self.q[i].clone()
+        q[:, :3] = q[:, :3] + off
+        return {
+            "q": q, "qd": self.qd[i], "body_pos": self.body_pos[i] + off[:, None], "body_quat": self.body_quat[i],
+            "body_vel": self.body_vel[i], "body_angvel": self.body_angvel[i], "com_vel": self.com_vel[i],
+        }
+
+    def q_numpy(self, steps: int, start: int = 0) -> np.ndarray:
+        """(steps, nq) generalized coordinates of physics steps start..start+steps-1"""
+        return self.at(torch.arange(start, start + steps))["q"].double().numpy()
+
+
+def _pose_features(ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+    """(T, F) root-relative body positions in the heading frame and (T, F) their velocities"""
+    bp = np.asarray(ref.body_pos, dtype=float)
+    yaw = _yaw(np.asarray(ref.q[:, 3:7], dtype=float))
+    c, s = np.cos(-yaw)[:, None], np.sin(-yaw)[:, None]
+    rel = bp - bp[:, :1]
+    x = c * rel[..., 0] - s * rel[..., 1]
+    y = s * rel[..., 0] + c * rel[..., 1]
+    f = np.concatenate([x, y, rel[..., 2], ref.q[:, 2:3]], 1)
+    v = np.gradient(f, axis=0) * ref.fps
+    return f, v
+
+
+def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float = 0.01) -> tuple[int, int]:
+    """(first, last) frames of the best cycle of a reference: at least ``min_seconds`` apart,
+    with the smallest squared difference of poses (plus ``velocity_weight`` times that of
+    their velocities [s^2])"""
+    f, v = _pose_features(ref)
+    T = len(f)
+    gap = max(1, int(round(min_seconds * ref.fps)))
+    if T <= gap + 1:
+        return 0, T - 1
+    d = ((f[:, None] - f[None]) ** 2).sum(-1) + velocity_weight * ((v[:, None] - v[None]) ** 2).sum(-1)
+    i, j = np.meshgrid(np.arange(T), np.arange(T), indexing="ij")
+    d = np.where(j - i >= gap, d, np.inf)
+    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
+    return int(a), int(b)
+
+
+def _segment(ref: Reference, a: int, b: int) -> Reference:
+    import dataclasses
+
+    sl = slice(a, b + 1)
+    return dataclasses.replace(ref, q=ref.q[sl], qd=ref.qd[sl], body_pos=ref.body_pos[sl], contacts=ref.contacts[sl],
+                               phase=None, loop=True)
+
+
+def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=torch.float32,
+                  min_cycle_seconds: float = 0.8) -> Playback:
+    """Cut a non-looping reference to its best cycle, blend the seam, resample to ``hz`` and
+    tabulate (see the module docstring)."""
+    cycle = (0, ref.frame_count - 1)
+    if not ref.loop:
+        cycle = find_cycle(ref, min_cycle_seconds)
+        ref = _segment(ref, *cycle)
+    qc, disp, period = blend_cycle(ref)
+    q, N = resample_cycle(qc, period, hz)
+    dt = 1.0 / hz
+    nxt = np.roll(q, -1, 0)
+    prv = np.roll(q, 1, 0)
+    nxt[-1, :3] += disp
+    prv[0, :3] -= disp
+    qd = np.zeros((N, art.dof_count))
+    qd[:, :3] = (nxt[:, :3] - prv[:, :3]) / (2 * dt)
+    qd[:, 6:] = (nxt[:, 7:] - prv[:, 7:]) / (2 * dt)
+    r, rn, rp = Rotation.from_quat(q[:, 3:7]), Rotation.from_quat(nxt[:, 3:7]), Rotation.from_quat(prv[:, 3:7])
+    qd[:, 3:6] = ((r.inv() * rn).as_rotvec() - (r.inv() * rp).as_rotvec()) / (2 * dt)  # body frame
+    kin = TorchKinematics(art, dtype=torch.float64)
+    qt, qdt = torch.tensor(q), torch.tensor(qd)
+    k = kin(qt, qdt)
+    mass = torch.tensor(np.asarray(art.body_mass), dtype=torch.float64)
+    com_vel = (k["com_vel"] * mass[None, :, None]).sum(1) / mass.sum()
+    t = lambda x: x.to(dtype).contiguous()  # noqa: E731
+    return Playback(q=t(qt), qd=t(qdt), body_pos=t(k["body_pos"]), body_quat=t(k["body_quat"]),
+                    body_vel=t(k["com_vel"]), body_angvel=t(k["body_angvel"]), com_vel=t(com_vel),
+                    displacement=torch.tensor(disp, dtype=dtype), hz=hz, source=ref.source, cycle=cycle)

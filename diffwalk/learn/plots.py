@@ -1,0 +1,103 @@
+"""Plots of a run: learning curves (pose error vs environment steps and wall time, both methods
+in one figure when both ran), per-joint error over the clip, and the preview picture."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..character import Articulation
+
+COLORS = {"gradient": "tab:blue", "ppo": "tab:red"}
+LEVELS = ((0.15, "0.15 m (DiffMimic: high quality)"), (0.05, "0.05 m (target)"))
+
+
+def _save(fig, path) -> Path:
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def learning_curves(histories: dict[str, list[dict]], path, title: str = "") -> Path:
+    """pose error vs env steps (left) and wall time (right); one colour per method: the
+    periodic evaluation (looped playback from the start pose, markers) and the training
+    pose error (thin line)"""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for method, hist in histories.items():
+        c = COLORS.get(method, None)
+        for ax, xkey, scale in ((axes[0], "time/env_steps", 1.0), (axes[1], "time/wall_seconds", 1 / 60.0)):
+            tr = [(m[xkey] * scale, m["train/pose_error_m"]) for m in hist if "train/pose_error_m" in m]
+            if tr:
+                x, y = zip(*tr)
+                ax.plot(x, y, color=c, alpha=0.35, linewidth=0.8, label=f"{method}: training worlds")
+            ev = [(m[xkey] * scale, m["eval/pose_error_m"]) for m in hist if "eval/pose_error_m" in m]
+            if ev:
+                x, y = zip(*ev)
+                ax.plot(x, y, "o-", color=c, markersize=3.5, label=f"{method}: evaluation (looped playback)")
+    for ax, xl in ((axes[0], "environment steps (decisions of one world)"), (axes[1], "wall time [min]")):
+        for lvl, lab in LEVELS:
+            ax.axhline(lvl, color="0.5", linestyle="--" if lvl > 0.1 else ":", linewidth=0.8)
+            ax.text(ax.get_xlim()[0], lvl, " " + lab, fontsize=7, va="bottom", color="0.4")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("pose error [m]")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_xscale("log")
+    axes[0].legend(fontsize=7, loc="upper right")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def per_joint_error(art: Articulation, by_phase: np.ndarray, path, title: str = "") -> Path:
+    """left: error of every body over the clip's phase (heat map); right: its mean per body"""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.28 * art.body_count + 2), gridspec_kw={"width_ratios": [3, 1]})
+    data = np.asarray(by_phase).T * 100.0  # (nb, bins) in cm
+    im = axes[0].imshow(data, aspect="auto", cmap="magma_r", extent=(0, 1, art.body_count - 0.5, -0.5),
+                        interpolation="nearest")
+    axes[0].set_yticks(range(art.body_count), art.body_names, fontsize=8)
+    axes[0].set_xlabel("phase of the clip")
+    fig.colorbar(im, ax=axes[0], label="root-relative position error [cm]")
+    mean = np.nanmean(data, axis=1)
+    axes[1].barh(range(art.body_count), mean, color="tab:blue")
+    axes[1].set_yticks(range(art.body_count), [])
+    axes[1].invert_yaxis()
+    axes[1].set_xlabel("mean [cm]")
+    axes[1].grid(alpha=0.3, axis="x")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def preview(art: Articulation, q_sim: np.ndarray, q_ref: np.ndarray, path, *, frames: int = 6, hz: float = 75.0,
+            seconds: float | None = None, offset: tuple[float, float, float] = (-0.75, 0.0, 0.0)) -> Path:
+    """``frames`` poses of the simulated character (orange) beside the reference (grey, moved
+    by ``offset`` [m]: behind it along the walk, which is beside it in the picture's view),
+    spread over the first ``seconds``"""
+    from ..render import render_frames
+
+    n = len(q_sim) if seconds is None else min(len(q_sim), int(seconds * hz) + 1)
+    picks = np.linspace(0, n - 1, frames).round().astype(int)
+    ref = np.array(q_ref[picks], dtype=float)
+    ref[:, :3] += np.asarray(offset)
+    return render_frames(art, q_sim[picks], path, reference=ref, titles=[f"t = {i / hz:.2f} s" for i in picks])

@@ -1,0 +1,221 @@
+"""The PPO baseline: stable-baselines3 on the same simulator, observations, actions and rewards.
+
+The Gymnasium vector environment (:class:`diffwalk.envs.vec_env.ImitationVectorEnv`) is adapted
+to stable-baselines3's own ``VecEnv`` interface (:class:`SB3VecEnv`: SB3 does not take Gymnasium
+vector environments). SB3's ``VecNormalize`` standardises observations (as the gradient
+method's running normaliser does) and rewards. The policy and value networks are MLPs of the
+same hidden sizes as the gradient method's policy; the Gaussian's mean is the action (clipped to
+[-1, 1] by SB3, then mapped like the gradient policy's output).
+
+Environment steps are counted as for the gradient method: one decision of one world.
+``train_ppo`` evaluates the deterministic policy with the same looped-playback evaluation every
+``eval_every_steps`` and reports ``ppo/...`` metrics through ``progress_fn``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from ..envs.vec_env import ImitationVectorEnv
+from .config import PolicyConfig, PPOConfig
+
+
+class SB3VecEnv(VecEnv):
+    """A Gymnasium ``ImitationVectorEnv`` seen through stable-baselines3's VecEnv interface."""
+
+    def __init__(self, venv: ImitationVectorEnv):
+        self.venv = venv
+        self.render_mode = None
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self._actions = None
+
+    def reset(self):
+        seed = self._seeds[0]
+        obs, _ = self.venv.reset(seed=seed)
+        self._reset_seeds()
+        return obs.astype(np.float32)
+
+    def step_async(self, actions):
+        self._actions = actions
+
+    def step_wait(self):
+        obs, rew, term, trunc, info = self.venv.step(self._actions)
+        done = term | trunc
+        infos = [{"pose_error_m": float(info["pose_error_m"][i])} for i in range(self.num_envs)]
+        if "final_obs" in info:
+            for i in np.nonzero(info["_final_obs"])[0]:
+                infos[i]["terminal_observation"] = info["final_obs"][i].astype(np.float32)
+                infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+        return obs.astype(np.float32), rew.astype(np.float32), done, infos
+
+    def close(self):
+        self.venv.close()
+
+    def get_attr(self, attr_name, indices=None):
+        if attr_name == "render_mode":
+            return [None] * len(self._get_indices(indices))
+        return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name, value, indices=None):
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [getattr(self.venv, method_name)(*method_args, **method_kwargs)] * len(self._get_indices(indices))
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(self._get_indices(indices))
+
+    def seed(self, seed=None):
+        self._seeds = [seed] * self.num_envs
+        return self._seeds
+
+    def get_images(self):
+        return []
+
+
+class PPOPolicyFn:
+    """The deterministic PPO policy as ``obs (B, D) tensor -> action (B, A) tensor`` (with the
+    VecNormalize statistics frozen at the time of the call)."""
+
+    def __init__(self, model: PPO, norm: VecNormalize):
+        self.model = model
+        self.norm = norm
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        o = self.norm.normalize_obs(obs.detach().to(torch.float32).numpy())
+        a, _ = self.model.predict(o, deterministic=True)
+        return torch.as_tensor(np.clip(a, -1.0, 1.0))
+
+
+class _Callback(BaseCallback):
+    def __init__(self, *, norm, eval_fn, eval_every, progress_fn, max_seconds, wall0, steps0, history, W):
+        super().__init__()
+        self.norm, self.eval_fn, self.eval_every = norm, eval_fn, eval_every
+        self.progress_fn, self.max_seconds = progress_fn, max_seconds
+        self.t0 = time.perf_counter()
+        self.wall0 = wall0
+        self.steps0 = steps0
+        self.history = history
+        self.next_eval = (steps0 // eval_every + 1) * eval_every
+        self.pe_acc, self.rew_acc, self.n_acc = 0.0, 0.0, 0
+        self.W = W
+        self.t_last = time.perf_counter()
+        self.steps_last = steps0
+
+    def wall(self) -> float:
+        return self.wall0 + time.perf_counter() - self.t0
+
+    def _on_step(self) -> bool:
+        infos = self.locals.get("infos", [])
+        if infos:
+            self.pe_acc += float(np.mean([i["pose_error_m"] for i in infos]))
+            self.n_acc += 1
+        rew = self.locals.get("rewards")
+        if rew is not None:
+            self.rew_acc += float(np.mean(self.training_env.get_original_reward())) if hasattr(
+                self.training_env, "get_original_reward") else float(np.mean(rew))
+        steps = self.num_timesteps  # cumulative: a resumed model keeps counting
+        if steps >= self.next_eval:
+            self.next_eval += self.eval_every
+            now = time.perf_counter()
+            m = {
+                "train/pose_error_m": self.pe_acc / max(self.n_acc, 1),
+                "train/deepmimic_reward": self.rew_acc / max(self.n_acc, 1),
+                "time/env_steps": steps, "time/wall_seconds": self.wall(),
+                "time/env_steps_per_second": (steps - self.steps_last) / max(now - self.t_last, 1e-9),
+            }
+            self.t_last, self.steps_last = now, steps
+            self.pe_acc, self.rew_acc, self.n_acc = 0.0, 0.0, 0
+            if self.eval_fn is not None:
+                m.update(self.eval_fn(PPOPolicyFn(self.model, self.norm)))
+            self.history.append(m)
+            if self.progress_fn is not None:
+                self.progress_fn(steps, m)
+        return self.wall() < self.max_seconds
+
+
+def train_ppo(venv: ImitationVectorEnv, *, cfg: PPOConfig = PPOConfig(), policy_cfg: PolicyConfig = PolicyConfig(),
+              seed: int = 0, max_env_steps: int | None = None, eval_fn: Callable | None = None,
+              progress_fn: Callable[[int, dict], None] | None = None, resume: str | os.PathLike | None = None,
+              checkpoint: str | os.PathLike | None = None) -> dict:
+    """Train PPO; returns {"model", "norm", "history", "env_steps", "wall_seconds", "policy_fn"}.
+
+    ``resume``: a checkpoint written by a previous call (``checkpoint``, an SB3 zip with its
+    VecNormalize statistics and history beside it) to continue from."""
+    total = cfg.max_env_steps if max_env_steps is None else int(max_env_steps)
+    env = SB3VecEnv(venv)
+    env.seed(seed)
+    act = {"elu": torch.nn.ELU, "tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[policy_cfg.activation]
+    history: list[dict] = []
+    steps0, wall0 = 0, 0.0
+    if resume is not None:
+        resume = Path(resume)
+        norm = VecNormalize.load(str(resume.with_suffix(".vecnorm.pkl")), env)
+        model = PPO.load(str(resume), env=norm, device="cpu")
+        extra = torch.load(resume.with_suffix(".state.pt"), weights_only=True)
+        history, steps0, wall0 = list(extra["history"]), int(extra["env_steps"]), float(extra["wall_seconds"])
+    else:
+        norm = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=policy_cfg.obs_clip, gamma=cfg.gamma)
+        n_steps = cfg.n_steps
+        batch = min(cfg.batch_size, n_steps * venv.num_envs)
+        model = PPO("MlpPolicy", norm, learning_rate=cfg.lr, n_steps=n_steps, batch_size=batch,
+                    n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+                    ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu", verbose=0,
+                    policy_kwargs={"net_arch": {"pi": list(policy_cfg.hidden), "vf": list(policy_cfg.hidden)},
+                                   "activation_fn": act, "log_std_init": policy_cfg.log_std_init})
+    cb = _Callback(norm=norm, eval_fn=eval_fn, eval_every=cfg.eval_every_steps, progress_fn=progress_fn,
+                   max_seconds=cfg.max_minutes * 60.0, wall0=wall0, steps0=steps0, history=history,
+                   W=venv.num_envs)
+    remaining = max(total - steps0, 0)
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=resume is None)
+    env_steps = int(model.num_timesteps)
+    out = {"model": model, "norm": norm, "history": history, "env_steps": env_steps, "wall_seconds": cb.wall(),
+           "policy_fn": PPOPolicyFn(model, norm)}
+    if checkpoint is not None:
+        save_ppo_checkpoint(out, checkpoint)
+    return out
+
+
+def save_ppo_checkpoint(out: dict, path: str | os.PathLike) -> None:
+    """SB3 zip + VecNormalize statistics + counters, each written atomically"""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp.zip")
+    out["model"].save(str(tmp))
+    os.replace(tmp, path)
+    vn = path.with_suffix(".vecnorm.pkl")
+    tmpn = vn.with_name(f".{vn.name}.tmp")
+    out["norm"].save(str(tmpn))
+    os.replace(tmpn, vn)
+    st = path.with_suffix(".state.pt")
+    tmps = st.with_name(f".{st.name}.tmp")
+    torch.save({"history": out["history"], "env_steps": out["env_steps"], "wall_seconds": out["wall_seconds"]}, tmps)
+    os.replace(tmps, st)
+
+
+def ppo_state_dict(model: PPO, norm: VecNormalize) -> dict:
+    """the PPO policy's weights and observation statistics as plain tensors (weights_only)"""
+    sd = {f"policy.{k}": v.detach().clone() for k, v in model.policy.state_dict().items()}
+    sd["obs_mean"] = torch.as_tensor(np.asarray(norm.obs_rms.mean, dtype=np.float64))
+    sd["obs_var"] = torch.as_tensor(np.asarray(norm.obs_rms.var, dtype=np.float64))
+    sd["obs_clip"] = torch.tensor(float(norm.clip_obs))
+    return sd
+
+
+def steps_to_reach(history: list[dict], threshold: float, key: str = "eval/pose_error_m") -> int | None:
+    """the env steps of the first evaluation at or below ``threshold`` (None: never)"""
+    for m in history:
+        v = m.get(key)
+        if v is not None and math.isfinite(v) and v <= threshold:
+            return int(m["time/env_steps"])
+    return None

@@ -1,0 +1,242 @@
+"""One policy decision of the simulator as a torch autograd Function, split over threads.
+
+A *decision* holds one control (drive targets and strengths) for ``frame_skip`` physics steps
+of ``substeps`` substeps each (SPEC: physics at 75 Hz, a decision every 5 physics steps; 8
+substeps: 40 substeps of 1/600 s per decision).
+
+Why not :class:`diffwalk.sim.torch_bridge.TorchSim` directly: it allocates a State and a Scratch
+per substep on every call (about half the time of a taped forward pass at 64 worlds) and runs
+everything on one thread. Here the worlds are split into ``threads`` chunks; each chunk's
+substeps are launched from its own Python thread (Warp releases the GIL inside a CPU launch,
+so two chunks run on two cores) -- except the taped forward pass: Warp's tape is
+process-global, so each chunk is recorded on its own tape one after the other; the backward
+passes (about 80% of the time) then run on one thread per chunk. States and scratch
+buffers come from a pool and are reused after their backward pass (their gradients are zeroed
+there). The arithmetic is the simulator's own ``Simulator.step`` / ``Simulator.simulate``.
+
+``DecisionSim.step(q, qd, target, strength)`` is differentiable w.r.t. all four inputs when
+any of them requires grad; otherwise it takes the fast non-differentiable path
+(``Simulator.simulate``, one launch per decision and chunk).
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import torch
+import warp as wp
+
+from ..sim.model import Model, Scratch, Simulator
+
+
+class _Buffers:
+    """States, scratch and control for one chunk's taped decision."""
+
+    def __init__(self, model: Model, W: int, n_sub: int):
+        self.states = [model.state(W, requires_grad=True) for _ in range(n_sub + 1)]
+        self.scratch = [Scratch(model, W, True) for _ in range(n_sub)]
+        self.control = model.control(W, requires_grad=True)
+        self.tape: wp.Tape | None = None
+        grads = [a.grad for s in self.states for a in (s.q, s.qd)]
+        grads += [a.grad for a in (self.control.target, self.control.strength, self.control.tau)]
+        for sc in self.scratch:
+            grads += [v.grad for v in vars(sc).values() if isinstance(v, wp.array) and v.grad is not None]
+        self.grads = [g for g in grads if g is not None]
+
+    def zero_grads(self):
+        """zero every gradient of these buffers (whatever the tape's bookkeeping)"""
+        for g in self.grads:
+            g.zero_()
+
+
+class _Lease:
+    """The buffers of one forward call; returns them to the pool when released or collected."""
+
+    def __init__(self, pool: "DecisionSim", bufs: list[_Buffers]):
+        self.pool = pool
+        self.bufs = bufs
+
+    def release(self):
+        if self.bufs is not None:
+            self.pool._give_back(self.bufs)
+            self.bufs = None
+
+    def __del__(self):  # a graph dropped without backward: buffers go back unchanged
+        try:
+            if self.bufs is not None:
+                for b in self.bufs:
+                    if b.tape is not None:
+                        b.tape.reset()
+                        b.tape = None
+                        b.zero_grads()
+                self.release()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+
+class _DecisionFn(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, q, qd, target, strength, dsim: "DecisionSim"):
+        lease = dsim._forward_taped(q, qd, target, strength)
+        ctx.lease = lease
+        ctx.dsim = dsim
+        return dsim._gather(lease.bufs)
+
+    @staticmethod
+    def backward(ctx, gq, gqd):
+        dsim, lease = ctx.dsim, ctx.lease
+        out = dsim._backward(lease.bufs, gq, gqd)
+        lease.release()
+        ctx.lease = None
+        return out + (None,)
+
+
+class DecisionSim:
+    """Decisions of ``frame_skip`` physics steps of ``substeps`` substeps over ``threads`` chunks."""
+
+    def __init__(self, model: Model, *, substeps: int = 8, frame_skip: int = 5, physics_hz: float = 75.0,
+                 threads: int = 2):
+        self.model = model
+        self.substeps = int(substeps)
+        self.frame_skip = int(frame_skip)
+        self.physics_hz = float(physics_hz)
+        self.h = 1.0 / self.physics_hz / self.substeps
+        self.n_sub = self.substeps * self.frame_skip
+        self.threads = max(1, int(threads))
+        self.sims = [Simulator(model) for _ in range(self.threads)]
+        self._pool: dict[int, list[_Buffers]] = {}
+        self._lock = threading.Lock()
+        self._exec = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self.torch_dtype = torch.float64 if model.dtype_name == "float64" else torch.float32
+        self._nograd: dict[int, tuple] = {}
+        self._warm = False
+
+    # ------------------------------------------------------------------------------------
+    def close(self):
+        if self._exec is not None:
+            self._exec.shutdown(wait=True)
+            self._exec = None
+
+    def _chunks(self, W: int) -> list[tuple[int, int]]:
+        n = min(self.threads, W)
+        edges = np.linspace(0, W, n + 1).round().astype(int)
+        return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+    def _map(self, fn, items):
+        if self._exec is None or len(items) == 1:
+            return [fn(*it) for it in items]
+        return list(self._exec.map(lambda it: fn(*it), items))
+
+    def _warmup(self):
+        if not self._warm:
+            # compile and load the kernels on the main thread before threads launch them
+            m = self.model
+            a, b, c = m.state(1), m.state(1), m.control(1)
+            self.sims[0].simulate(a, b, c, self.h, 1)
+            s = [m.state(1, requires_grad=True) for _ in range(2)]
+            c = m.control(1, requires_grad=True)
+            tape = wp.Tape()
+            with tape:
+                self.sims[0].step(s[0], s[1], c, self.h, Scratch(m, 1, True))
+            tape.backward(grads={s[1].q: wp.zeros_like(s[1].q), s[1].qd: wp.zeros_like(s[1].qd)})
+            self._warm = True
+
+    def _take(self, W: int) -> _Buffers:
+        with self._lock:
+            free = self._pool.setdefault(W, [])
+            if free:
+                return free.pop()
+        return _Buffers(self.model, W, self.n_sub)
+
+    def _give_back(self, bufs: list[_Buffers]):
+        with self._lock:
+            for b in bufs:
+                self._pool.setdefault(b.states[0].world_count, []).append(b)
+
+    # ------------------------------------------------------------------------------------
+    def step(self, q: torch.Tensor, qd: torch.Tensor, target: torch.Tensor, strength: torch.Tensor
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """q (W, nq), qd (W, nv), target (W, nv) [rad], strength (W, nj) in [0, 1] -> state after
+        the decision (q, qd)."""
+        self._warmup()
+        args = [x.to(self.torch_dtype).contiguous() for x in (q, qd, target, strength)]
+        if torch.is_grad_enabled() and any(x.requires_grad for x in args):
+            return _DecisionFn.apply(*args, self)
+        return self.step_nograd(*[x.detach() for x in args])
+
+    def step_nograd(self, q, qd, target, strength, physics_steps: int | None = None):
+        """the non-differentiable path: ``physics_steps`` (default frame_skip) physics steps"""
+        self._warmup()
+        W = q.shape[0]
+        n = self.frame_skip if physics_steps is None else int(physics_steps)
+        key = W
+        if key not in self._nograd:
+            m = self.model
+            self._nograd[key] = [(m.state(hi - lo, requires_grad=False), m.state(hi - lo, requires_grad=False),
+                                  m.control(hi - lo, requires_grad=False), lo, hi) for lo, hi in self._chunks(W)]
+        sets = self._nograd[key]
+        q = q.to(self.torch_dtype).contiguous()
+        qd = qd.to(self.torch_dtype).contiguous()
+        target = target.to(self.torch_dtype).contiguous()
+        strength = strength.to(self.torch_dtype).contiguous()
+
+        def run(i, s):
+            a, b, c, lo, hi = s
+            wp.copy(a.q, wp.from_torch(q[lo:hi]))
+            wp.copy(a.qd, wp.from_torch(qd[lo:hi]))
+            wp.copy(c.target, wp.from_torch(target[lo:hi]))
+            wp.copy(c.strength, wp.from_torch(strength[lo:hi]))
+            self.sims[i].simulate(a, b, c, self.h, self.substeps * n)
+            return wp.to_torch(b.q).clone(), wp.to_torch(b.qd).clone()
+
+        outs = self._map(run, list(enumerate(sets)))
+        return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
+
+    # ------------------------------------------------------------------------------------
+    def _forward_taped(self, q, qd, target, strength) -> _Lease:
+        W = q.shape[0]
+        chunks = self._chunks(W)
+        bufs = [self._take(hi - lo) for lo, hi in chunks]
+        for b, (lo, hi) in zip(bufs, chunks):
+            wp.copy(b.states[0].q, wp.from_torch(q[lo:hi]))
+            wp.copy(b.states[0].qd, wp.from_torch(qd[lo:hi]))
+            wp.copy(b.control.target, wp.from_torch(target[lo:hi]))
+            wp.copy(b.control.strength, wp.from_torch(strength[lo:hi]))
+            b.control.tau.zero_()
+
+        # Warp's tape is process-global: each chunk is recorded on its own tape, one after the
+        # other (the forward pass is the small part); the backward passes run in parallel
+        for i, b in enumerate(bufs):
+            tape = wp.Tape()
+            with tape:
+                for k in range(self.n_sub):
+                    self.sims[i].step(b.states[k], b.states[k + 1], b.control, self.h, b.scratch[k])
+            b.tape = tape
+        return _Lease(self, bufs)
+
+    def _gather(self, bufs: list[_Buffers]):
+        q = torch.cat([wp.to_torch(b.states[-1].q).clone() for b in bufs])
+        qd = torch.cat([wp.to_torch(b.states[-1].qd).clone() for b in bufs])
+        return q, qd
+
+    def _backward(self, bufs: list[_Buffers], gq, gqd):
+        gq = gq.to(self.torch_dtype).contiguous()
+        gqd = gqd.to(self.torch_dtype).contiguous()
+        offs = np.cumsum([0] + [b.states[0].world_count for b in bufs])
+
+        def run(i, b):
+            lo, hi = int(offs[i]), int(offs[i + 1])
+            last = b.states[-1]
+            b.tape.backward(grads={last.q: wp.from_torch(gq[lo:hi].contiguous()),
+                                   last.qd: wp.from_torch(gqd[lo:hi].contiguous())})
+            out = (wp.to_torch(b.states[0].q.grad).clone(), wp.to_torch(b.states[0].qd.grad).clone(),
+                   wp.to_torch(b.control.target.grad).clone(), wp.to_torch(b.control.strength.grad).clone())
+            b.tape.reset()
+            b.tape = None
+            b.zero_grads()
+            return out
+
+        outs = self._map(run, list(enumerate(bufs)))
+        return tuple(torch.cat([o[k] for o in outs]) for k in range(4))

@@ -1,0 +1,217 @@
+"""Gradient policy learning through the simulator (Brax-like ``train(env, *, ...)``).
+
+The method: DiffMimic's trajectory gradients with demonstration replay, in short windows as
+in SHAC (without its critic):
+
+- every world runs continuously; an *iteration* simulates ``horizon`` decisions of all worlds
+  from where they are, through the differentiable simulator, with the policy in the loop;
+- the loss is the imitation loss (:class:`~diffwalk.learn.config.LossConfig`) averaged over
+  the window's decisions and worlds; its gradient w.r.t. the policy parameters flows back
+  through the simulator, the observations and the policy at every decision of the window;
+- demonstration replay: a world whose step terminates (pose error beyond
+  ``env.reset_pose_error_m``, root height off, a part other than feet and shins on the
+  ground, a non-finite state) is put back on the reference state at its current time, which
+  also cuts its gradient there; episodes that reach ``episode_seconds`` restart at a random
+  phase (reference state initialisation);
+- the gradient is clipped to a global norm; a batch whose loss or gradient is not finite is
+  skipped (the parameters stay as they are) and reported;
+- Adam with a cosine learning-rate decay over ``max_env_steps``;
+- optionally Gaussian noise on the training worlds' actions (``action_noise``), a perturbation
+  that the policy learns to correct.
+
+Metric names are namespaced: ``train/loss``, ``train/pose_error_m``, ``train/grad_norm``,
+``train/replay_rate``, ``train/deepmimic_reward``, ``train/lr``, ``train/skipped_batches``,
+``time/env_steps``, ``time/wall_seconds``, ``time/env_steps_per_second``; ``eval/...`` from
+``eval_fn``. ``progress_fn(step, metrics)`` is called after every iteration with the env step
+count.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Callable
+
+import torch
+
+from ..envs.imitation import ImitationEnv
+from .policy import Critic, MLPPolicy
+
+
+def _lr_at(lr: float, lr_final: float, frac: float) -> float:
+    frac = min(max(frac, 0.0), 1.0)
+    return lr_final + 0.5 * (lr - lr_final) * (1.0 + math.cos(math.pi * frac))
+
+
+def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float = 1e-3, lr_final: float = 1e-4,
+          grad_clip: float = 1.0, weight_decay: float = 0.0, max_env_steps: int = 1_000_000,
+          max_minutes: float = 30.0, progress_fn: Callable[[int, dict], None] | None = None,
+          eval_fn: Callable[[MLPPolicy], dict] | None = None, eval_every: int = 50,
+          checkpoint_fn: Callable[[dict], None] | None = None, checkpoint_every: int = 25,
+          resume: dict | None = None, log: Callable[[str], None] | None = None, action_noise: float = 0.0,
+          seed: int = 0, critic: Critic | None = None, gamma: float = 0.95, lam: float = 0.95,
+          critic_lr: float = 1e-3, critic_iters: int = 8, fall_penalty: float = 1.0) -> dict:
+    """Train ``policy`` on ``env``; returns the final training state (see :func:`_state`).
+
+    ``resume``: a state from a checkpoint (policy, optimizer, env, counters, history).
+    ``eval_fn(policy) -> metrics`` runs every ``eval_every`` iterations and at the end;
+    ``checkpoint_fn(state)`` every ``checkpoint_every`` iterations and at the end.
+    ``action_noise``: standard deviation of Gaussian noise added to the training worlds' actions
+    (a perturbation the policy learns to correct; the gradient flows through it unchanged).
+    ``critic``: SHAC's terminal value: the window's objective becomes
+    ``sum_t gamma^t l_t + gamma^H C(s_H)`` (divided by H), C fitted after every window to
+    TD(lambda) targets of the losses, ``fall_penalty`` at a termination.
+    """
+    log = log or (lambda s: print(s, file=sys.stderr))
+    opt = torch.optim.Adam(policy.parameters(), lr=lr, weight_decay=weight_decay)
+    it, env_steps, wall0, skipped = 0, 0, 0.0, 0
+    history: list[dict] = []
+    noise_gen = torch.Generator().manual_seed(int(seed) + 12345)
+    copt = torch.optim.Adam(critic.parameters(), lr=critic_lr) if critic is not None else None
+    if resume is not None:
+        policy.load_state_dict(resume["policy"])
+        opt.load_state_dict(resume["optimizer"])
+        env.load_state_dict(resume["env"])
+        torch.set_rng_state(resume["torch_rng"])
+        it, env_steps, wall0 = int(resume["iteration"]), int(resume["env_steps"]), float(resume["wall_seconds"])
+        skipped = int(resume["skipped_batches"])
+        history = list(resume["history"])
+        noise_gen.set_state(resume["noise_rng"])
+        if critic is not None:
+            critic.load_state_dict(resume["critic"])
+            copt.load_state_dict(resume["critic_optimizer"])
+    W = env.worlds
+    t_start = time.perf_counter()
+    last_eval: dict = {}
+
+    def wall() -> float:
+        return wall0 + time.perf_counter() - t_start
+
+    def state() -> dict:
+        st = {"policy": policy.state_dict(), "optimizer": opt.state_dict(), "env": env.state_dict(),
+              "torch_rng": torch.get_rng_state(), "noise_rng": noise_gen.get_state(), "iteration": it,
+              "env_steps": env_steps, "wall_seconds": wall(), "skipped_batches": skipped, "history": history}
+        if critic is not None:
+            st["critic"] = critic.state_dict()
+            st["critic_optimizer"] = copt.state_dict()
+        return st
+
+    while env_steps < max_env_steps and wall() < max_minutes * 60.0:
+        cur_lr = _lr_at(lr, lr_final, env_steps / max_env_steps)
+        for g in opt.param_groups:
+            g["lr"] = cur_lr
+        t_it = time.perf_counter()
+        total = 0.0
+        pe_sum = torch.zeros(())
+        rew_sum = torch.zeros(())
+        replays = 0
+        obs_seen, losses, dones = [], [], []
+        causes: dict[str, int] = {}
+        for t in range(horizon):
+            obs = env.observe()
+            obs_seen.append(obs.detach())
+            action = policy(obs)
+            if action_noise > 0:
+                action = action + action_noise * torch.randn(action.shape, generator=noise_gen, dtype=action.dtype)
+            r = env.step(action)
+            total = total + (gamma ** t if critic is not None else 1.0) * r.loss.mean()
+            losses.append(r.loss.detach())
+            dones.append(r.terminated)
+            pe_sum += r.pose_error.mean()
+            rew_sum += r.reward.mean()
+            replays += int(r.terminated.sum())
+            for c, v in r.causes.items():
+                causes[c] = causes.get(c, 0) + int(v.sum())
+            env.replay(r.terminated)
+            env.reset(r.truncated)
+        if critic is not None:
+            obs_end = env.observe()
+            obs_seen.append(obs_end.detach())
+            total = total + gamma ** horizon * critic(policy.norm(obs_end)).mean()
+        loss = total / horizon
+        opt.zero_grad(set_to_none=True)
+        ok = bool(torch.isfinite(loss))
+        gnorm = float("nan")
+        if ok:
+            loss.backward()
+            grads = [p.grad for p in policy.parameters() if p.grad is not None]
+            gnorm = float(torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads])))
+            ok = math.isfinite(gnorm)
+        if ok:
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
+            opt.step()
+        else:
+            skipped += 1
+            opt.zero_grad(set_to_none=True)
+            log(f"train: iteration {it}: loss {float(loss.detach()):.4g}, gradient norm {gnorm:.4g}: not finite, "
+                f"batch skipped ({skipped} so far); the policy is unchanged")
+        closs = float("nan")
+        if critic is not None and ok:
+            closs = _fit_critic(critic, copt, policy, obs_seen, losses, dones, gamma, lam, fall_penalty, critic_iters)
+            obs_seen = obs_seen[:-1]
+        elif critic is not None:
+            obs_seen = obs_seen[:-1]
+        env.detach()
+        bad = ~(torch.isfinite(env.q).all(1) & torch.isfinite(env.qd).all(1))
+        if bool(bad.any()):
+            env.replay(bad)
+        policy.norm.update(torch.cat(obs_seen))
+        it += 1
+        env_steps += W * horizon
+        dt = time.perf_counter() - t_it
+        m = {
+            "train/loss": float(loss.detach()) if math.isfinite(float(loss.detach())) else float("nan"),
+            "train/pose_error_m": float(pe_sum) / horizon,
+            "train/deepmimic_reward": float(rew_sum) / horizon,
+            "train/grad_norm": gnorm,
+            "train/replay_rate": replays / (W * horizon),
+            **{f"train/replay_{c}": v / (W * horizon) for c, v in causes.items()},
+            "train/lr": cur_lr,
+            "train/skipped_batches": skipped,
+            **({"train/critic_loss": closs} if critic is not None else {}),
+            "time/env_steps": env_steps,
+            "time/wall_seconds": wall(),
+            "time/env_steps_per_second": W * horizon / dt,
+            "time/iteration": it,
+        }
+        if eval_fn is not None and (it % eval_every == 0):
+            last_eval = eval_fn(policy)
+            m.update(last_eval)
+        history.append(m)
+        if progress_fn is not None:
+            progress_fn(env_steps, m)
+        if checkpoint_fn is not None and it % checkpoint_every == 0:
+            checkpoint_fn(state())
+    final = state()
+    if checkpoint_fn is not None:
+        checkpoint_fn(final)
+    return final
+
+
+def _fit_critic(critic: Critic, copt, policy: MLPPolicy, obs_seen: list, losses: list, dones: list, gamma: float,
+                lam: float, fall_penalty: float, iters: int) -> float:
+    """TD(lambda) targets of the window's losses, then ``iters`` full-batch Adam steps"""
+    H = len(losses)
+    with torch.no_grad():
+        x = policy.norm(torch.stack(obs_seen))  # (H + 1, W, D)
+        v = critic(x)  # (H + 1, W)
+        G = torch.zeros_like(v[:H])
+        nxt = v[H]
+        for t in range(H - 1, -1, -1):
+            boot = (1.0 - lam) * v[t + 1] + lam * nxt
+            g = torch.where(dones[t], losses[t] + fall_penalty, losses[t] + gamma * boot)
+            G[t] = g
+            nxt = g
+        xs, ys = x[:H].reshape(-1, x.shape[-1]), G.reshape(-1)
+        ok = torch.isfinite(ys) & torch.isfinite(xs).all(1)
+        xs, ys = xs[ok], ys[ok]
+    last = float("nan")
+    for _ in range(iters):
+        copt.zero_grad(set_to_none=True)
+        lv = ((critic(xs) - ys) ** 2).mean()
+        lv.backward()
+        torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
+        copt.step()
+        last = float(lv.detach())
+    return last

@@ -1,0 +1,412 @@
+"""Gait problem files: the schema (frozen dataclasses that reject unknown keys) and loading.
+
+A problem file is YAML (read with ``safe_load``); every key is a field of one of the
+dataclasses below, a typo is an error naming the file, the key path and the keys that exist,
+and the CLI turns it into one line and exit status 2. Paths in the file are relative to the
+file. Example (``problems/gait_walk.yaml``)::
+
+    character: walker
+    speed: 1.2
+    half_period: [0.55, 0.75]
+    mesh: {intervals: 25, method: hermite_simpson}
+    solver: {hessian: exact}
+    warm_start: {clip: ../mocap/walk.bvh}
+    cost: {effort: 1.0, smoothness: 0.01}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from ..errors import UsageError
+from .collocation import METHODS
+
+HESSIANS = ("exact", "limited-memory")
+WARM_STARTS = ("clip", "standing")
+
+
+class ProblemError(UsageError):
+    """A problem file that cannot be used (one line: file, key, what was expected)."""
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """the time discretisation of the half cycle"""
+
+    intervals: int = 25
+    """mesh intervals per half cycle"""
+    method: str = "hermite_simpson"
+    """trapezoidal | hermite_simpson | radau"""
+    degree: int = 3
+    """Radau: collocation points per interval"""
+    contact_forces: str = "variables"
+    """variables: the contact forces are variables, constrained to the simulator's contact model
+    (lifting: the stiff contact law is a constraint of its own); implicit: the model's forces
+    inside the dynamics residual"""
+    friction: str = "implicit"
+    """with contact force variables: implicit: the friction law as f_t sqrt(|u_t|^2 + eps^2) +
+    mu f_n u_t = 0 (the same law, less curvature); explicit: f_t = -mu f_n u_t / sqrt(...)"""
+
+    def check(self, err):
+        if self.intervals < 2:
+            err("mesh.intervals", f"must be at least 2, got {self.intervals}")
+        if self.method not in METHODS:
+            err("mesh.method", f"must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if not 1 <= self.degree <= 5:
+            err("mesh.degree", f"must be 1 to 5, got {self.degree}")
+        if self.contact_forces not in ("variables", "implicit"):
+            err("mesh.contact_forces", f"must be variables or implicit, got {self.contact_forces!r}")
+        if self.friction not in ("implicit", "explicit"):
+            err("mesh.friction", f"must be implicit or explicit, got {self.friction!r}")
+
+
+@dataclass(frozen=True)
+class Solver:
+    """IPOPT (with MUMPS) options"""
+
+    hessian: str = "exact"
+    """exact | limited-memory (L-BFGS)"""
+    max_iter: int = 1500
+    tol: float = 1e-6
+    """IPOPT's overall (scaled) optimality tolerance"""
+    constr_viol_tol: float = 1e-10
+    """largest constraint violation at success (of the scaled problem; see the report for the
+    violation in physical units)"""
+    acceptable_iter: int = 0
+    """0: only a full success counts (IPOPT's 'acceptable' termination off)"""
+    mu_strategy: str = "adaptive"
+    print_level: int = 0
+    """IPOPT's console output, 0-12"""
+    max_seconds: float = 1800.0
+    """wall-clock limit of one solve [s]"""
+    homotopy: tuple = ()
+    """contact-smoothing stages solved first, each a mapping of simulator options (e.g.
+    {contact_width: 0.002, friction_velocity: 0.02}); each stage starts from the previous
+    one's primal-dual solution and the last solve always uses the simulator's own contact"""
+    lbfgs_iterations: int = 0
+    """with hessian: exact, first this many iterations with the L-BFGS Hessian, then exact"""
+    warm_mu_init: float = 1e-4
+    """barrier parameter the exact phase starts from after the L-BFGS phase"""
+    threads: int = 1
+    """threads evaluating the trajectory points (CasADi map); the machine's other users count"""
+
+    def check(self, err):
+        if self.hessian not in HESSIANS:
+            err("solver.hessian", f"must be one of {', '.join(HESSIANS)}, got {self.hessian!r}")
+        if self.mu_strategy not in ("adaptive", "monotone"):
+            err("solver.mu_strategy", f"must be adaptive or monotone, got {self.mu_strategy!r}")
+        for k in ("max_iter", "threads"):
+            if getattr(self, k) < 1:
+                err(f"solver.{k}", f"must be at least 1, got {getattr(self, k)}")
+        for k in ("tol", "constr_viol_tol", "max_seconds", "warm_mu_init"):
+            if not getattr(self, k) > 0:
+                err(f"solver.{k}", f"must be positive, got {getattr(self, k)}")
+        if self.lbfgs_iterations < 0:
+            err("solver.lbfgs_iterations", f"must be >= 0, got {self.lbfgs_iterations}")
+        from ..sim.model import SimOptions
+
+        known = {f.name for f in dataclasses.fields(SimOptions)} - {"contact", "gravity"}
+        for i, st in enumerate(self.homotopy):
+            if not isinstance(st, dict):
+                err(f"solver.homotopy[{i}]", f"must be a mapping of simulator options, got {st!r}")
+            for k, v in st.items():
+                if k not in known:
+                    err(f"solver.homotopy[{i}].{k}", f"is not a simulator option; known: {', '.join(sorted(known))}")
+                if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
+                    err(f"solver.homotopy[{i}].{k}", f"must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """the initial guess"""
+
+    source: str = "standing"
+    """clip: a retargeted motion clip (falls back to standing, with a note, when retargeting is
+    not available); standing: the character's standing pose moving at the average speed"""
+    clip: str | None = None
+    """the clip (BVH, DeepMimic motion, or a reference .npz), relative to the problem file"""
+    start: str = "left_touchdown"
+    """where in the clip the half cycle starts: left_touchdown | right_touchdown | a phase in
+    [0, 1) of the clip's cycle"""
+
+    def check(self, err):
+        if self.source not in WARM_STARTS:
+            err("warm_start.source", f"must be one of {', '.join(WARM_STARTS)}, got {self.source!r}")
+        if self.source == "clip" and not self.clip:
+            err("warm_start.clip", "is needed with source: clip")
+        if self.start not in ("left_touchdown", "right_touchdown"):
+            try:
+                x = float(self.start)
+            except ValueError:
+                x = -1.0
+            if not 0.0 <= x < 1.0:
+                err("warm_start.start", f"must be left_touchdown, right_touchdown or a phase in [0, 1), "
+                                        f"got {self.start!r}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """bounds of the problem (joint limits come from the character)"""
+
+    torque: float = 400.0
+    """|hinge torque| bound [N m]; never above the drive's maximum force times max_strength"""
+    max_strength: float = 1.0
+    """drive strength in (0, 1] the torques may use (the drive force limit is strength x the
+    character's max_force)"""
+    joint_margin_deg: float = 0.5
+    """hinge angles stay this far inside the character's limits [deg] (where the soft limits'
+    torque is negligible)"""
+    clearance: float = 0.01
+    """height that contact points other than the soles keep above the ground [m] (at least the
+    contact cut-off, where the simulator's force is exactly zero)"""
+    root_height: tuple[float, float] = (0.6, 1.2)
+    """root (hips) height bounds [m]"""
+    root_tilt_deg: float = 35.0
+    """|yaw|, |pitch|, |roll| of the root bound [deg]"""
+    hinge_speed: float = 25.0
+    """|hinge rate| bound [rad/s]"""
+
+    def check(self, err):
+        if not self.torque > 0:
+            err("limits.torque", f"must be positive, got {self.torque}")
+        if not 0 < self.max_strength <= 1:
+            err("limits.max_strength", f"must be in (0, 1], got {self.max_strength}")
+        if not self.clearance >= 0:
+            err("limits.clearance", f"must be >= 0, got {self.clearance}")
+        lo, hi = self.root_height
+        if not lo < hi:
+            err("limits.root_height", f"must be [low, high] with low < high, got {list(self.root_height)}")
+
+
+@dataclass(frozen=True)
+class Cost:
+    """weights of the cost terms (0 switches a term off)"""
+
+    effort: float = 1.0
+    """integral of sum (u / torque_scale)^2 dt per metre travelled"""
+    torque_scale: float = 100.0
+    """[N m] torque that counts as 1 in the effort and smoothness terms"""
+    smoothness: float = 0.01
+    """mean of sum (du/dt / (torque_scale / 1 s))^2 over the half cycle"""
+    force_smoothness: float = 0.0
+    """mean of sum (df/dt / (weight / 0.1 s))^2 of the contact forces (contact_forces:
+    variables): ground reaction forces that vary smoothly, which the mesh resolves, rather than
+    impulses at single collocation points that the simulator cannot reproduce"""
+    tracking: float = 0.0
+    """mean squared deviation of hinge angles, root height, pitch and roll [rad^2, m^2] from
+    the warm start clip at the same phase"""
+    foot_switch: float = 0.0
+    """the thesis' foot-switch prior, clamp(t/4 - 0.3, 0, 1) averaged over the half cycle
+    (t: time since the leading foot changed; zero for foot switches within 1.2 s)"""
+    energy: float = 0.0
+    """the thesis' energy prior, clamp(P/3000 - 0.05, 0, 1) averaged, P = sum |u qd| [W]"""
+    period: float = 0.0
+    """(T / T_clip - 1)^2: pulls the foot-switch period to the clip's"""
+
+    def check(self, err):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v >= 0):
+                err(f"cost.{f.name}", f"must be a number >= 0, got {v}")
+        if not self.torque_scale > 0:
+            err("cost.torque_scale", f"must be positive, got {self.torque_scale}")
+
+
+@dataclass(frozen=True)
+class Replay:
+    """how the optimised gait is re-simulated in Warp"""
+
+    cycles: int = 1
+    """full gait cycles (two half cycles each)"""
+    control: str = "drive"
+    """drive: drive targets per substep that reproduce the optimised torques on the optimised
+    trajectory (target = q + (tau + kd qd) / kp at full strength); torque: the torques as
+    Control.tau with the drives off"""
+    substeps: int = 8
+    """substeps per physics step (75 Hz)"""
+
+    def check(self, err):
+        if self.control not in ("drive", "torque"):
+            err("replay.control", f"must be drive or torque, got {self.control!r}")
+        if self.cycles < 1:
+            err("replay.cycles", f"must be at least 1, got {self.cycles}")
+
+
+@dataclass(frozen=True)
+class GaitProblem:
+    """A periodic walking problem: a half gait cycle, mirrored (module docstring)."""
+
+    character: str = "walker"
+    """built-in character name or character file"""
+    speed: float = 1.2
+    """average forward speed [m/s] (0: standing still, periodic in place)"""
+    half_period: typing.Any = (0.5, 0.8)
+    """duration of the half cycle (the foot-switch period) [s]: a number (fixed), [low, high]
+    (free within), or 'clip' (the warm start clip's)"""
+    mesh: Mesh = field(default_factory=Mesh)
+    solver: Solver = field(default_factory=Solver)
+    warm_start: WarmStart = field(default_factory=WarmStart)
+    limits: Limits = field(default_factory=Limits)
+    cost: Cost = field(default_factory=Cost)
+    replay: Replay = field(default_factory=Replay)
+    source: str = ""
+    """the file it was read from (set by load_problem)"""
+    base_dir: str = "."
+    """directory that relative paths are taken from (set by load_problem)"""
+
+    def check(self, err):
+        if not (math.isfinite(self.speed) and self.speed >= 0):
+            err("speed", f"must be a number >= 0, got {self.speed}")
+        hp = self.half_period
+        if isinstance(hp, str):
+            if hp != "clip":
+                err("half_period", f"must be a number, [low, high] or 'clip', got {hp!r}")
+        elif isinstance(hp, (list, tuple)):
+            if len(hp) != 2 or not all(isinstance(x, (int, float)) for x in hp) or not 0 < hp[0] < hp[1]:
+                err("half_period", f"must be [low, high] with 0 < low < high, got {list(hp)}")
+        elif not (isinstance(hp, (int, float)) and hp > 0):
+            err("half_period", f"must be a positive number, [low, high] or 'clip', got {hp!r}")
+        if hp == "clip" and self.warm_start.source != "clip":
+            err("half_period", "'clip' needs warm_start.source: clip")
+        for sub in (self.mesh, self.solver, self.warm_start, self.limits, self.cost, self.replay):
+            sub.check(err)
+        if (self.cost.tracking or self.cost.period) and not self.warm_start.clip:
+            err("cost", "tracking and period need a clip (warm_start.clip)")
+
+    def clip_path(self) -> Path | None:
+        if not self.warm_start.clip:
+            return None
+        p = Path(self.warm_start.clip)
+        return p if p.is_absolute() else Path(self.base_dir) / p
+
+    def replace(self, **changes) -> "GaitProblem":
+        """a copy with fields replaced; nested ones by 'mesh.intervals'-style keys"""
+        top, nested = {}, {}
+        for k, v in changes.items():
+            if "." in k:
+                a, b = k.split(".", 1)
+                nested.setdefault(a, {})[b] = v
+            else:
+                top[k] = v
+        for a, kv in nested.items():
+            top[a] = dataclasses.replace(getattr(self, a), **kv)
+        return dataclasses.replace(self, **top)
+
+
+# ------------------------------------------------------------------------------------ loading
+
+
+def _type_ok(value, tp) -> bool:
+    if tp is typing.Any:
+        return True
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return any(_type_ok(value, a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return value is None
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if tp is str:
+        return isinstance(value, str)
+    if tp is bool:
+        return isinstance(value, bool)
+    if tp is tuple:
+        return isinstance(value, (list, tuple))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        return isinstance(value, (list, tuple)) and len(value) == len(args) and all(
+            _type_ok(v, a) for v, a in zip(value, args))
+    return isinstance(value, tp)
+
+
+def _from_dict(cls, data, where: str, path: str):
+    if not isinstance(data, dict):
+        raise ProblemError(f"{where}: {path or 'the file'} must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    internal = ("source", "base_dir") if cls is GaitProblem else ()
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in internal}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        key = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ProblemError(f"{where}: unknown key {key!r}; known keys{' of ' + path if path else ''}: "
+                           f"{', '.join(sorted(fields))}")
+    kw = {}
+    for name, value in data.items():
+        tp = hints[name]
+        key = f"{path}.{name}" if path else name
+        if dataclasses.is_dataclass(tp):
+            kw[name] = _from_dict(tp, value if value is not None else {}, where, key)
+            continue
+        if isinstance(value, str) and tp in (float, typing.Optional[float]):
+            try:  # YAML reads 1e-6 as a string
+                value = float(value)
+            except ValueError:
+                pass
+        if not _type_ok(value, tp):
+            raise ProblemError(f"{where}: {key} must be {_type_name(tp)}, got {value!r}")
+        if tp is tuple:
+            value = tuple(value)
+        elif typing.get_origin(tp) is tuple:
+            value = tuple(float(v) for v in value)
+        if tp is float:
+            value = float(value)
+        kw[name] = value
+    return cls(**kw)
+
+
+def _type_name(tp) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is str:
+        return "a string"
+    if typing.get_origin(tp) is tuple:
+        return f"a list of {len(typing.get_args(tp))} numbers"
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None)) + " or null"
+    return getattr(tp, "__name__", str(tp))
+
+
+def problem_from_dict(data: dict, where: str = "<problem>", base_dir: str | os.PathLike = ".") -> GaitProblem:
+    """a GaitProblem from a parsed mapping; ProblemError names ``where`` and the key"""
+    prob = _from_dict(GaitProblem, data, where, "")
+    prob = dataclasses.replace(prob, source=str(where), base_dir=str(base_dir))
+    if isinstance(prob.half_period, list):
+        prob = dataclasses.replace(prob, half_period=tuple(float(x) for x in prob.half_period))
+
+    def err(key, msg):
+        raise ProblemError(f"{where}: {key} {msg}")
+
+    prob.check(err)
+    return prob
+
+
+def load_problem(path: str | os.PathLike) -> GaitProblem:
+    """read and check a problem file (module docstring)"""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ProblemError(f"{path}: no such problem file") from None
+    except OSError as e:
+        raise ProblemError(f"{path}: cannot read: {e.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f" line {mark.line + 1}" if mark is not None else ""
+        raise ProblemError(f"{path}:{line} not valid YAML: {getattr(e, 'problem', e)}") from None
+    if data is None:
+        data = {}
+    return problem_from_dict(data, str(path), path.parent)

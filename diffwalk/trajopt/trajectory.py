@@ -1,0 +1,105 @@
+"""The optimised gait as functions of time over whole cycles.
+
+A :class:`GaitTrajectory` evaluates a solved half cycle (:class:`~diffwalk.trajopt.gait.GaitSolution`)
+at any time of the periodic gait: half cycle ``k`` is the solution, mirrored when ``k`` is odd
+(:mod:`diffwalk.trajopt.mirror`), moved forward by ``k`` strides. Within a half cycle the states
+follow the collocation polynomials of the scheme (the cubic of Hermite-Simpson, the quadratic
+of the trapezoidal rule, the Radau polynomial) and the torques the scheme's control
+interpolation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..character.articulation import forward_kinematics
+from .gaitmodel import GaitModel, p_to_q
+from .mirror import MirrorMap
+
+
+class GaitTrajectory:
+    def __init__(self, sol, model: GaitModel, mirror: MirrorMap):
+        self.sol = sol
+        self.model = model
+        self.mirror = mirror
+        self.T = float(sol.T)
+        self.stride = float(sol.P[0, -1] - sol.P[0, 0])
+        S = sol.scheme
+        self.scheme = S
+        T = self.T
+        if S.ndyn == S.points:
+            self._FP = T * sol.G
+            self._FV = T * sol.A
+        else:
+            self._FP = self._FV = None
+
+    @property
+    def period(self) -> float:
+        """full cycle [s]"""
+        return 2.0 * self.T
+
+    def _split(self, t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.floor(t / self.T + 1e-12).astype(int)
+        tau = t / self.T - k
+        # the end of a half cycle is the start of the next: keep tau in [0, 1]
+        return k, np.clip(tau, 0.0, 1.0)
+
+    def p(self, t) -> np.ndarray:
+        """OCP coordinates (n, nv)"""
+        k, tau = self._split(t)
+        base = self.scheme.interpolate(self.sol.P, self._FP, tau).T
+        out = np.where((k % 2 == 1)[:, None], self.mirror.p(base), base)
+        out[:, 0] += k * self.stride
+        return out
+
+    def v(self, t) -> np.ndarray:
+        """velocities (n, nv) (the simulator's qd)"""
+        k, tau = self._split(t)
+        base = self.scheme.interpolate(self.sol.V, self._FV, tau).T
+        return np.where((k % 2 == 1)[:, None], self.mirror.v(base), base)
+
+    def u(self, t) -> np.ndarray:
+        """hinge torques (n, nh) [N m]"""
+        k, tau = self._split(t)
+        base = self.scheme.interpolate_control(self.sol.U, tau).T
+        return np.where((k % 2 == 1)[:, None], self.mirror.u(base), base)
+
+    def q(self, t) -> np.ndarray:
+        """simulator coordinates (n, nq), quaternion signs continuous"""
+        q = p_to_q(self.p(t))
+        for i in range(1, len(q)):
+            if np.dot(q[i, 3:7], q[i - 1, 3:7]) < 0:
+                q[i, 3:7] *= -1
+        return q
+
+    def body_positions(self, t) -> np.ndarray:
+        """(n, nb, 3) [m]"""
+        pos, _ = forward_kinematics(self.model.articulation, p_to_q(self.p(t)))
+        return pos
+
+    def contact_forces(self, t) -> np.ndarray:
+        """the contact model's forces along the trajectory, (n, nc, 3) [N]"""
+        P, V = self.p(t), self.v(t)
+        f = self.model.contact.map(len(P))(P.T, V.T)  # (nc, 3 n)
+        f = np.array(f).reshape(self.model.nc, 3, len(P), order="F")  # columns: (x, y, z) per time
+        return f.transpose(2, 0, 1)
+
+    def foot_forces(self, t) -> np.ndarray:
+        """total force on each contact foot, (n, nfeet, 3) [N]"""
+        f = self.contact_forces(t)
+        md = self.model
+        out = np.zeros((f.shape[0], len(md.contact_feet), 3))
+        for k in range(md.nc):
+            out[:, md.contact_foot[k]] += f[:, k]
+        return out
+
+    def dynamics_defect(self, t, delta: float = 1e-4) -> np.ndarray:
+        """residual of the continuous-time equations of motion along the interpolated
+        trajectory, (n, nv) [N, N m] (accelerations by central differences of v(t)): zero at the
+        collocation points, and a measure of how physical the motion is in between"""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        P, V, U = self.p(t), self.v(t), self.u(t)
+        A = (self.v(t + delta) - self.v(t - delta)) / (2 * delta)
+        r = self.model.dynamics.map(len(t))(P.T, V.T, A.T, U.T)
+        return np.array(r).T

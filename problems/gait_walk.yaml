@@ -1,0 +1,39 @@
+# A periodic 3D walk of the Walker at 1.2 m/s: `diffwalk trajopt problems/gait_walk.yaml --out DIR`
+#
+# One half gait cycle (one step) by direct collocation; the other half is its left/right mirror
+# image; the walk is periodic with the average speed below. The dynamics are the Warp
+# simulator's (CasadiDynamics: implicit drives off, hinge torques as controls, the smooth
+# ground contact of the simulator), so the optimised torques replay in Warp.
+# Schema: diffwalk/trajopt/problem.py (unknown keys are errors).
+character: walker
+speed: 1.2                 # average forward speed [m/s]
+half_period: [0.45, 0.9]   # foot-switch period [s]: free within these bounds
+mesh:
+  intervals: 25            # per half cycle
+  method: hermite_simpson  # trapezoidal | hermite_simpson | radau
+  contact_forces: variables
+  friction: explicit
+solver:
+  hessian: exact           # exact | limited-memory
+  lbfgs_iterations: 60     # exact Hessian after 60 L-BFGS iterations
+  homotopy:                # first with a smoothed contact, then the simulator's
+    - {contact_width: 0.002, friction_velocity: 0.02}
+  tol: 1.0e-6
+  constr_viol_tol: 1.0e-10
+warm_start:
+  source: clip             # clip | standing
+  clip: ../mocap/walk.bvh  # retargeted with diffwalk.motion.retarget
+  start: left_touchdown
+limits:
+  torque: 400              # |hinge torque| [N m] (the drive's max force is 20000)
+  joint_margin_deg: 0.5
+  clearance: 0.01
+cost:
+  effort: 1.0              # integral of (u / 100 N m)^2 dt per metre
+  smoothness: 0.0001       # torque rates
+  force_smoothness: 0.1    # ground reaction force rates: no impulses hidden between points
+  tracking: 1.0            # the retargeted clip, same phase
+  period: 1.0              # foot-switch period near the clip's
+replay:
+  cycles: 1
+  control: drive

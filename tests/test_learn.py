@@ -1,0 +1,224 @@
+"""diffwalk.learn: configuration, observations, gradient training (outputs, resume, seeds, NaN
+guard), the run directory and the policy file. Kept small: the whole file runs in a few minutes."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from diffwalk.character import load_character
+from diffwalk.cli import main
+from diffwalk.envs.imitation import ImitationEnv
+from diffwalk.learn.config import ConfigError, EnvConfig, ImitateConfig, LossConfig, PolicyConfig
+from diffwalk.learn.observations import observation_size
+from diffwalk.learn.playback import make_playback
+from diffwalk.learn.policy import MLPPolicy, load_policy
+from diffwalk.learn.train import train
+from diffwalk.motion.reference import Reference
+
+CLIP = "mocap/walk.bvh"
+TINY = ["--set", "gradient.worlds=4", "--set", "gradient.horizon=2", "--set", "gradient.eval_every=5",
+        "--set", "gradient.eval_seconds=0.5", "--set", "gradient.checkpoint_every=2", "--set", "eval.seconds=1",
+        "--set", "policy.hidden=[32]", "--no-progress"]
+OUTPUTS = ("config.yaml", "config.json", "reference.npz", "policy.pt", "policy_last.pt", "checkpoint.pt",
+           "metrics.json", "motion.bvh", "learning_curve.png", "per_joint_error.png", "preview.png", "history.csv")
+
+
+@pytest.fixture(scope="module")
+def walker():
+    return load_character("walker")
+
+
+@pytest.fixture(scope="module")
+def playback(walker):
+    from diffwalk.learn.reference import load_reference
+
+    ref, _ = load_reference(CLIP, walker)
+    return make_playback(ref, walker)
+
+
+def _tiny_train(walker, playback, seed, steps=16, **kw):
+    torch.manual_seed(seed)
+    env = ImitationEnv(walker, playback, EnvConfig(), LossConfig(), worlds=4, seed=seed)
+    pol = MLPPolicy(env.observation_size, env.action_size, PolicyConfig(hidden=(32,)))
+    state = train(env, policy=pol, horizon=2, max_env_steps=steps, lr=1e-3, lr_final=1e-3, **kw)
+    env.close()
+    return pol, state
+
+
+def test_config_rejects_unknown_keys():
+    with pytest.raises(ConfigError, match="unknown key.*'lrr'.*known keys are"):
+        ImitateConfig.from_dict({"gradient": {"lrr": 1e-3}})
+    with pytest.raises(ConfigError, match="unknown key"):
+        ImitateConfig.from_dict({"metod": "ppo"})
+    with pytest.raises(ConfigError):
+        ImitateConfig().override({"env.frame_skipp": 3})
+    with pytest.raises(ConfigError, match="method"):
+        ImitateConfig.from_dict({"method": "sgd"})
+    with pytest.raises(ConfigError, match="integer"):
+        ImitateConfig.from_dict({"gradient": {"worlds": 2.5}})
+    cfg = ImitateConfig.from_dict({"gradient": {"lr": 3e-4}, "policy": {"hidden": [64, 64]}})
+    assert cfg.gradient.lr == 3e-4 and cfg.policy.hidden == (64, 64)
+    assert ImitateConfig.from_dict(cfg.to_dict()) == cfg  # the saved config reads back
+
+
+@pytest.mark.parametrize("name", ["walker", "ybot"])
+def test_observation_size_matches(name):
+    from diffwalk.learn.reference import load_reference
+
+    art = load_character(name)
+    ref, _ = load_reference(CLIP, art)
+    env = ImitationEnv(art, make_playback(ref, art), worlds=3, seed=0)
+    obs = env.observe()
+    assert obs.shape == (3, observation_size(art)) == (3, env.observation_size)
+    assert torch.isfinite(obs).all()
+    if name == "walker":
+        assert observation_size(art) == 323
+    env.close()
+
+
+def test_tiny_run_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["imitate", CLIP, "--out", str(out), "--steps", "24"] + TINY) == 0
+    for f in OUTPUTS:
+        assert (out / f).is_file(), f
+    assert any((out / "tensorboard" / "gradient").iterdir())
+    m = json.loads((out / "metrics.json").read_text())
+    assert np.isfinite(m["eval/pose_error_m"]) and 0 <= m["eval/pose_error_m"] < 1.0
+    assert 0 <= m["eval/deepmimic_reward"] <= 1
+    assert m["time/env_steps"] == 24 and m["eval/seconds"] == pytest.approx(1.0, abs=0.1)
+    # the policy loads with weights_only=True and runs
+    art = load_character("walker")
+    pol = load_policy(out / "policy.pt", observation_size(art), art.action_size, PolicyConfig(hidden=(32,)))
+    a = pol(torch.zeros(2, observation_size(art)))
+    assert a.shape == (2, art.action_size) and torch.all(a.abs() <= 1)
+    assert Reference.load(out / "reference.npz").character == "walker"
+    from diffwalk.motion.bvh import read_bvh
+
+    assert read_bvh(out / "motion.bvh").frame_count == 1 + 75  # 1 s at the physics rate
+    # the run directory is not overwritten: exit 2, nothing lost
+    before = (out / "metrics.json").read_text()
+    capsys.readouterr()
+    assert main(["imitate", CLIP, "--out", str(out), "--steps", "8"] + TINY) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "metrics.json").read_text() == before
+
+
+def test_resume_continues_from_checkpoint(tmp_path):
+    flat = ["--set", "gradient.lr_final=0.001"]  # a constant learning rate: the schedule does not depend on the budget
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["imitate", CLIP, "--out", str(a), "--steps", "16"] + TINY + flat) == 0
+    assert main(["imitate", CLIP, "--out", str(b), "--steps", "8"] + TINY + flat) == 0
+    hb = json.loads((b / "metrics.json").read_text())
+    assert hb["time/env_steps"] == 8
+    assert main(["imitate", CLIP, "--out", str(b), "--resume", "--steps", "16", "--no-progress"]) == 0
+    mb = json.loads((b / "metrics.json").read_text())
+    assert mb["time/env_steps"] == 16
+    # resuming reproduces the uninterrupted run exactly
+    pa = torch.load(a / "policy_last.pt", weights_only=True)
+    pb = torch.load(b / "policy_last.pt", weights_only=True)
+    for k in pa:
+        torch.testing.assert_close(pa[k], pb[k], rtol=0, atol=0, msg=k)
+    rows = (b / "history.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 16 // 8  # header + one row per iteration (4 worlds x 2 decisions)
+
+
+def test_same_seed_same_result(walker, playback):
+    p1, s1 = _tiny_train(walker, playback, seed=3)
+    p2, s2 = _tiny_train(walker, playback, seed=3)
+    p3, _ = _tiny_train(walker, playback, seed=4)
+    for (k, v1), v2 in zip(p1.state_dict().items(), p2.state_dict().values()):
+        torch.testing.assert_close(v1, v2, rtol=0, atol=0, msg=k)
+    assert [m["train/loss"] for m in s1["history"]] == [m["train/loss"] for m in s2["history"]]
+    assert any(not torch.equal(a, b) for a, b in zip(p1.state_dict().values(), p3.state_dict().values()))
+
+
+def test_nan_guard_skips_poisoned_batch(walker, playback):
+    torch.manual_seed(0)
+    env = ImitationEnv(walker, playback, worlds=4, seed=0)
+    pol = MLPPolicy(env.observation_size, env.action_size, PolicyConfig(hidden=(32,)))
+    real = env.imitation_loss
+    calls = {"n": 0}
+
+    def poisoned(kin, ref, action):
+        calls["n"] += 1
+        loss, terms = real(kin, ref, action)
+        if calls["n"] == 3:  # the second iteration's first decision (horizon 2)
+            loss = loss + float("nan")
+        return loss, terms
+
+    env.imitation_loss = poisoned
+    snaps, logs = [], []
+
+    def snap(step, m):
+        snaps.append({k: v.clone() for k, v in pol.state_dict().items() if not k.startswith("norm.")})
+
+    state = train(env, policy=pol, horizon=2, max_env_steps=24, progress_fn=snap, log=logs.append)
+    env.close()
+    assert state["skipped_batches"] == 1
+    assert len(logs) == 1 and "skipped" in logs[0] and "iteration 1" in logs[0]
+    assert np.isnan(state["history"][1]["train/loss"])
+    for k in snaps[0]:  # the poisoned iteration left the weights as they were
+        assert torch.equal(snaps[0][k], snaps[1][k]), k
+    assert any(not torch.equal(snaps[1][k], snaps[2][k]) for k in snaps[1])  # training went on
+    assert all(torch.isfinite(v).all() for v in pol.state_dict().values())
+    assert torch.isfinite(env.q).all()
+
+
+def test_both_methods_in_one_run(tmp_path):
+    out = tmp_path / "both"
+    ppo = ["--set", "ppo.worlds=4", "--set", "ppo.n_steps=4", "--set", "ppo.batch_size=16",
+           "--set", "ppo.eval_every_steps=16", "--set", "ppo.n_epochs=1"]
+    assert main(["imitate", CLIP, "--method", "both", "--out", str(out), "--steps", "32"] + TINY + ppo) == 0
+    for f in OUTPUTS + ("ppo_policy.pt", "ppo_checkpoint.zip", "ppo_motion.bvh"):
+        assert (out / f).is_file(), f
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["gradient"]["time/env_steps"] == 32 and m["ppo"]["time/env_steps"] >= 32
+    assert set(m["comparison"]["steps_to_0.15m"]) == {"gradient", "ppo"}
+    assert np.isfinite(m["ppo"]["eval/pose_error_m"])
+    sd = torch.load(out / "ppo_policy.pt", weights_only=True)
+    assert "obs_mean" in sd and any(k.startswith("policy.") for k in sd)
+    assert any((out / "tensorboard" / "ppo").iterdir())
+    methods = {r.split(",")[0] for r in (out / "history.csv").read_text().strip().splitlines()[1:]}
+    assert methods == {"gradient", "ppo"}
+
+
+def test_quick_config_is_small():
+    from diffwalk.learn.config import quick_config
+
+    q = quick_config(ImitateConfig())
+    assert q.gradient.max_env_steps <= 10_000 and q.gradient.max_minutes <= 3 and q.eval.seconds >= 20
+
+
+def test_playback_loops_continuously(walker, playback):
+    pb = playback
+    k = torch.arange(0, 3 * pb.frames)
+    r = pb.at(k)
+    q = r["q"].double().numpy()
+    jumps = np.abs(np.diff(q[:, 7:], axis=0)).max(1)
+    seam = jumps[pb.frames - 1]
+    assert seam <= 2.0 * np.median(jumps) + 1e-3  # the seam is no bigger a step than the motion's own
+    step = np.linalg.norm(np.diff(r["body_pos"].double().numpy(), axis=0), axis=-1).max(1)
+    assert step[pb.frames - 1] < 0.05
+    # every cycle moves on by the displacement, phase repeats
+    np.testing.assert_allclose(q[pb.frames, :2] - q[0, :2], pb.displacement[:2].numpy(), atol=1e-5)
+    assert float(pb.phase(torch.tensor([pb.frames + 3]))) == pytest.approx(3 / pb.frames)
+    # velocities are the time derivative of the positions
+    np.testing.assert_allclose(r["qd"].numpy()[1:-1, 6:], (q[2:, 7:] - q[:-2, 7:]) * pb.hz / 2, atol=2e-3)
+
+
+def test_find_cycle_of_a_non_looping_reference(walker, playback):
+    from diffwalk.learn.playback import find_cycle
+
+    # three cycles of the walk at the physics rate, flagged as not looping, with a start offset
+    n = playback.frames
+    k = torch.arange(10, 10 + 3 * n)
+    r = playback.at(k)
+    ref = Reference(character="walker", q=r["q"].double().numpy(), qd=r["qd"].double().numpy(),
+                    body_pos=r["body_pos"].double().numpy(), contacts=np.zeros((len(k), 0), bool),
+                    contact_bodies=(), fps=playback.hz, loop=False)
+    a, b = find_cycle(ref, min_seconds=0.8)
+    assert (b - a) % n == 0 and b - a >= n
+    pb2 = make_playback(ref, walker)
+    assert pb2.cycle == (a, b) and abs(pb2.period - (b - a) / playback.hz) < 1.0 / playback.hz
