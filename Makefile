@@ -17,7 +17,7 @@ $(STAMP): setup.cfg pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/diffwalk demo
+	$(BIN)/diffwalk imitate mocap/walk.bvh --quick
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
