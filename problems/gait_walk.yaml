@@ -33,7 +33,7 @@ cost:
   smoothness: 0.0001       # torque rates
   force_smoothness: 0.1    # ground reaction force rates: no impulses hidden between points
   tracking: 1.0            # the retargeted clip, same phase
-  period: 1.0              # foot-switch period near the clip's
+  period: 30.0             # the foot-switch period near the clip's (a gait prior)
 replay:
   cycles: 1
   control: drive

@@ -157,7 +157,8 @@ class GradientConfig(ConfigBase):
     """Trajectory gradients through the simulator with demonstration replay (DiffMimic-style,
     short windows as in SHAC without a critic)."""
 
-    worlds: int = 64
+    worlds: int = 32
+    """worlds per gradient window (32 x 8 decisions: 256 environment steps per update)"""
     horizon: int = 8
     """decisions per gradient window (each window continues the worlds' previous state)"""
     lr: float = 1e-3

@@ -194,6 +194,8 @@ def run(args) -> int:
         out = Path(args.out)
         if not (out / "config.json").is_file():
             raise UsageError(f"{out}: no config.json: not a diffwalk imitate run directory")
+        if not ((out / "checkpoint.pt").is_file() or (out / "ppo_checkpoint.zip").is_file()):
+            raise UsageError(f"{out}: no checkpoint.pt or ppo_checkpoint.zip to resume from")
         import json
 
         try:

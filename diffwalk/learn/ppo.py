@@ -9,7 +9,8 @@ same hidden sizes as the gradient method's policy; the Gaussian's mean is the ac
 
 Environment steps are counted as for the gradient method: one decision of one world.
 ``train_ppo`` evaluates the deterministic policy with the same looped-playback evaluation every
-``eval_every_steps`` and reports ``ppo/...`` metrics through ``progress_fn``.
+``eval_every_steps`` (five times as often during the first ten of those intervals, as the
+gradient method does) and reports the metrics through ``progress_fn``.
 """
 
 from __future__ import annotations
@@ -106,7 +107,9 @@ class _Callback(BaseCallback):
         self.wall0 = wall0
         self.steps0 = steps0
         self.history = history
-        self.next_eval = (steps0 // eval_every + 1) * eval_every
+        self.dense_until = 10 * eval_every
+        """evaluations five times as often up to this many steps (the gradient method's schedule)"""
+        self.next_eval = self._next(steps0)
         self.pe_acc, self.rew_acc, self.n_acc = 0.0, 0.0, 0
         self.W = W
         self.t_last = time.perf_counter()
@@ -114,6 +117,10 @@ class _Callback(BaseCallback):
 
     def wall(self) -> float:
         return self.wall0 + time.perf_counter() - self.t0
+
+    def _next(self, steps: int) -> int:
+        every = self.eval_every if steps >= self.dense_until else max(self.eval_every // 5, 1)
+        return (steps // every + 1) * every
 
     def _on_step(self) -> bool:
         infos = self.locals.get("infos", [])
@@ -126,7 +133,7 @@ class _Callback(BaseCallback):
                 self.training_env, "get_original_reward") else float(np.mean(rew))
         steps = self.num_timesteps  # cumulative: a resumed model keeps counting
         if steps >= self.next_eval:
-            self.next_eval += self.eval_every
+            self.next_eval = self._next(steps)
             now = time.perf_counter()
             m = {
                 "train/pose_error_m": self.pe_acc / max(self.n_acc, 1),

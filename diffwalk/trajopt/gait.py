@@ -93,6 +93,9 @@ class GaitSolution:
     G: np.ndarray
     """dp/dt at the dynamics points, (nv, ndyn)"""
     report: dict
+    F: np.ndarray = None
+    """contact forces at the dynamics points (x, y, z per modelled contact point) [N], (3 nc, ndyn)
+    (the contact model's at the points when the forces are not variables)"""
     z: np.ndarray = field(repr=False, default=None)
     lam_g: np.ndarray = field(repr=False, default=None)
     lam_x: np.ndarray = field(repr=False, default=None)
@@ -472,6 +475,8 @@ class GaitOCP:
             "ipopt.constr_viol_tol": s.constr_viol_tol,
             "ipopt.acceptable_iter": s.acceptable_iter,
             "ipopt.mu_strategy": s.mu_strategy,
+            "ipopt.mu_init": s.mu_init,
+            "ipopt.mumps_pivot_order": s.linear_solver_ordering,
             "ipopt.print_level": s.print_level,
             "ipopt.max_wall_time": float(s.max_seconds),
             "ipopt.sb": "yes",
@@ -538,7 +543,11 @@ class GaitOCP:
         S = self.scheme
         dyn = list(S.dyn)
         G = np.array(self.model.kinematics.map(S.ndyn)(P[:, dyn], V[:, dyn]))
-        return GaitSolution(problem=self.problem, scheme=S, T=T, tau=S.tau.copy(), P=P, V=V, A=A, U=U, G=G,
+        if F.shape[0] == 0:  # forces inside the dynamics: the model's at the points
+            f = self.model.contact.map(S.ndyn)(P[:, dyn], V[:, dyn])  # (nc, 3 ndyn)
+            F = np.array(f).reshape(self.model.nc, 3, S.ndyn, order="F").transpose(1, 0, 2)
+            F = F.transpose(1, 0, 2).reshape(3 * self.model.nc, S.ndyn)
+        return GaitSolution(problem=self.problem, scheme=S, T=T, tau=S.tau.copy(), P=P, V=V, A=A, U=U, G=G, F=F,
                             report=report or {}, **kw)
 
     def _report(self, phases, z, x, t_setup) -> dict:

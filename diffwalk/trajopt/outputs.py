@@ -38,12 +38,31 @@ def contact_labels(traj: GaitTrajectory, t: np.ndarray) -> np.ndarray:
     return f[..., 2] > CONTACT_THRESHOLD * w
 
 
-def contact_timing(traj: GaitTrajectory, hz: float = 1000.0) -> dict:
-    """touchdown and lift-off times of each foot over one cycle (on a fine grid), duty
-    factors and the foot-switch period (mean time between a touchdown of one foot and the
-    next touchdown of the other)"""
+def _debounce(c: np.ndarray, n: int) -> np.ndarray:
+    """a cyclic bool series without runs (of contact or of flight) shorter than n samples"""
+    c = c.copy()
+    for value in (False, True):  # close short gaps first, then drop short contacts
+        if c.all() or not c.any():
+            break
+        start = int(np.flatnonzero(c != np.roll(c, 1))[0])  # a run boundary
+        r = np.roll(c, -start)
+        edges = np.flatnonzero(np.diff(np.concatenate([[not r[0]], r])) != 0)
+        bounds = list(edges) + [len(r)]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if r[a] == value and b - a < n:
+                r[a:b] = not value
+        c = np.roll(r, start)
+    return c
+
+
+def contact_timing(traj: GaitTrajectory, hz: float = 1000.0, min_run_s: float = 0.03) -> dict:
+    """touchdown and lift-off times of each foot over one cycle (on a fine grid; contact and
+    flight runs shorter than ``min_run_s`` are merged away), duty factors and the foot-switch
+    period (mean time between a touchdown of one foot and the next touchdown of the other)"""
     t = np.arange(0.0, traj.period, 1.0 / hz)
-    c = contact_labels(traj, t)
+    raw = contact_labels(traj, t)
+    n = max(int(round(min_run_s * hz)), 1)
+    c = np.stack([_debounce(raw[:, j], n) for j in range(raw.shape[1])], 1)
     feet = traj.model.contact_feet
     out = {"feet": list(feet), "touchdowns_s": {}, "liftoffs_s": {}, "duty_factor": {}}
     events = []
@@ -61,6 +80,7 @@ def contact_timing(traj: GaitTrajectory, hz: float = 1000.0) -> dict:
     out["foot_switch_period_s"] = float(np.mean(gaps)) if gaps else None
     out["double_support_fraction"] = float(np.mean(c.all(axis=1)))
     out["flight_fraction"] = float(np.mean(~c.any(axis=1)))
+    out["raw_contact_changes"] = int(np.sum(raw != np.roll(raw, 1, axis=0)))
     return out
 
 
@@ -135,26 +155,27 @@ def plot_joint_angles(traj: GaitTrajectory, path, clip=None, clip_start: float =
     return out
 
 
-def plot_ground_forces(traj: GaitTrajectory, path) -> Path:
-    """vertical and horizontal ground reaction force of each foot [body weights]"""
+def plot_ground_forces(traj: GaitTrajectory, path, replay: dict | None = None) -> Path:
+    """ground reaction force of each foot over one cycle [body weights]: the optimised forces
+    (dots at the collocation points) and, dashed, the Warp replay's"""
     import matplotlib.pyplot as plt
 
-    t = np.linspace(0.0, traj.period, 1200)
-    f = traj.foot_forces(t) / (traj.model.total_mass * 9.81)
+    W = traj.model.total_mass * 9.81
     S = traj.scheme
     tk = np.concatenate([S.tau[S.dyn] * traj.T, traj.T + S.tau[S.dyn] * traj.T])
-    fk = traj.foot_forces(tk) / (traj.model.total_mass * 9.81)
+    fk = traj.foot_forces(tk) / W
     fig, axs = _figure(3, 1, figsize=(8, 7), sharex=True)
     for j, foot in enumerate(traj.model.contact_feet):
         for i, (ax, name) in enumerate(zip(axs, ("fore-aft (x)", "lateral (y)", "vertical (z)"))):
-            line, = ax.plot(t, f[:, j, i], label=foot)
-            ax.plot(tk, fk[:, j, i], ".", color=line.get_color(), ms=3)
+            line, = ax.plot(tk, fk[:, j, i], ".-", ms=3, lw=1, label=f"{foot} optimised")
+            if replay is not None:
+                tr, g = replay["t"], replay["grf_sim"] / W
+                sel = tr <= traj.period + 1e-9
+                ax.plot(tr[sel], g[sel, j, i], "--", color=line.get_color(), lw=0.8, label=f"{foot} Warp replay")
             ax.set_ylabel(f"{name} [BW]")
-    axs[2].plot(t, f[:, :, 2].sum(1), color="0.5", lw=0.8, label="total")
-    axs[0].legend()
-    axs[2].legend()
-    axs[-1].set_xlabel("t [s] (dots: collocation points)")
-    fig.suptitle("ground reaction forces (the contact model along the optimised trajectory)")
+    axs[0].legend(fontsize=7)
+    axs[-1].set_xlabel("t [s]")
+    fig.suptitle("ground reaction forces (dots: collocation points; dashed: the replay in Warp)")
     fig.tight_layout()
     out = _save(fig, path)
     plt.close(fig)

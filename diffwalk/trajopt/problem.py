@@ -82,7 +82,12 @@ class Solver:
     violation in physical units)"""
     acceptable_iter: int = 0
     """0: only a full success counts (IPOPT's 'acceptable' termination off)"""
-    mu_strategy: str = "adaptive"
+    mu_strategy: str = "monotone"
+    """IPOPT's barrier update: monotone (one linear solve per iteration) or adaptive (several)"""
+    mu_init: float = 0.01
+    """IPOPT's initial barrier parameter (the first solve)"""
+    linear_solver_ordering: int = 5
+    """MUMPS' pivot order (IPOPT's mumps_pivot_order): 5 METIS, 0 AMD, 7 automatic"""
     print_level: int = 0
     """IPOPT's console output, 0-12"""
     max_seconds: float = 1800.0
@@ -91,6 +96,8 @@ class Solver:
     """contact-smoothing stages solved first, each a mapping of simulator options (e.g.
     {contact_width: 0.002, friction_velocity: 0.02}); each stage starts from the previous
     one's primal-dual solution and the last solve always uses the simulator's own contact"""
+    homotopy_tol: float = 0.0
+    """IPOPT's tol for the smoothed-contact stages (0: solver.tol); they only start the next"""
     lbfgs_iterations: int = 0
     """with hessian: exact, first this many iterations with the L-BFGS Hessian, then exact"""
     warm_mu_init: float = 1e-4
@@ -106,7 +113,7 @@ class Solver:
         for k in ("max_iter", "threads"):
             if getattr(self, k) < 1:
                 err(f"solver.{k}", f"must be at least 1, got {getattr(self, k)}")
-        for k in ("tol", "constr_viol_tol", "max_seconds", "warm_mu_init"):
+        for k in ("tol", "constr_viol_tol", "max_seconds", "warm_mu_init", "mu_init"):
             if not getattr(self, k) > 0:
                 err(f"solver.{k}", f"must be positive, got {getattr(self, k)}")
         if self.lbfgs_iterations < 0:

@@ -37,7 +37,8 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
     """Re-simulate ``traj`` in Warp for ``cycles`` gait cycles (or ``duration`` seconds).
 
     Returns ``report`` (drift numbers), ``q_sim`` (frames, nq) and ``q_opt`` at the physics
-    steps, ``t`` (frames,), ``pos_sim``/``pos_opt`` (frames, nb, 3)."""
+    steps, ``t`` (frames,), ``pos_sim``/``pos_opt`` (frames, nb, 3), ``grf_sim`` (frames, nfeet,
+    3) the simulator's ground force on each foot in the last substep of each physics step [N]."""
     import warp as wp
 
     from ..sim import Model, Simulator
@@ -75,16 +76,23 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
         taus[:, 6:] = u_mid
         c.strength.fill_(0.0)
     q_sim = [q_opt_sub[0].copy()]
+    md = traj.model
+    foot_of_point = np.full(model.contact_point_count, -1)
+    for j, f in enumerate(md.contact_feet):
+        foot_of_point[md.dyn.cp_body == art.body_index(f)] = j
+    grf = [np.full((len(md.contact_feet), 3), np.nan)]
     t0 = time.perf_counter()
     for n in range(n_sub):
         if control == "drive":
             c.target.assign(targets[n: n + 1])
         else:
             c.tau.assign(taus[n: n + 1])
-        sim.step(a, b, c, h)
+        sc = sim.step(a, b, c, h)
         a, b = b, a
         if (n + 1) % substeps == 0:
             q_sim.append(a.q.numpy()[0].copy())
+            f = sc.cp_force.numpy()[0]
+            grf.append(np.stack([f[foot_of_point == j].sum(0) for j in range(len(md.contact_feet))]))
     seconds = time.perf_counter() - t0
     q_sim = np.array(q_sim)
     q_opt = q_opt_sub[::substeps]
@@ -110,4 +118,4 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
         "seconds": round(seconds, 3),
     }
     return {"report": report, "t": t, "q_sim": q_sim, "q_opt": q_opt, "pos_sim": pos_sim, "pos_opt": pos_opt,
-            "drift": err}
+            "drift": err, "grf_sim": np.array(grf)}

@@ -79,6 +79,8 @@ def solve_problem(prob, log=None, setup_result=None):
     for k, st in enumerate(stages):
         md = model if st is None else GaitModel(art, dataclasses.replace(model.options, **st))
         ocp = GaitOCP(prob, md, mirror, motion, start)
+        if st is not None and prob.solver.homotopy_tol:
+            ocp.extra_ipopt = {"tol": prob.solver.homotopy_tol}  # a smoothed stage only starts the next
         name = "simulator contact" if st is None else f"smoothed contact {st}"
         if k == 0:
             log(f"collocation problem ({prob.mesh.method}, {prob.mesh.intervals} intervals): {ocp.nz} variables, "
@@ -89,6 +91,7 @@ def solve_problem(prob, log=None, setup_result=None):
         else:
             log(f"stage {k + 1}: {name}, from the previous stage's solution...")
             sol = ocp.solve(x, log=log, lam_g0=lam_g, lam_x0=lam_x, plan=[(prob.solver.hessian, prob.solver.max_iter)])
+
         reports.append(sol.report)
         x, lam_g, lam_x = ocp.to_x(sol.z), sol.lam_g, sol.lam_x
     r = sol.report
@@ -101,6 +104,8 @@ def solve_problem(prob, log=None, setup_result=None):
         r["seconds"] = round(sum(rr["seconds"] for rr in reports), 3)
         r["function_evaluation_share"] = round(fe / r["seconds"], 3) if r["seconds"] > 0 else None
         r["setup_seconds"] = round(sum(rr["setup_seconds"] for rr in reports), 3)
+        r["function_evaluation_seconds"] = {k: round(sum(rr["function_evaluation_seconds"][k] for rr in reports), 3)
+                                            for k in r["function_evaluation_seconds"]}
     r["warm_start"] = how
     r["notes"] = notes
     return ocp, sol, (art, model, mirror, motion, start, notes), how
@@ -142,12 +147,15 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
     gait["interpolated_dynamics_residual_bw"] = {"max": float(dd.max()), "rms": float(np.sqrt((dd ** 2).mean()))}
     report = {"problem": prob.source, "character": art.name, "solve": r, "gait": gait, "files": []}
     files = []
+    _save_npz(out / "solution.npz", x=ocp.to_x(sol.z), z=sol.z, lam_g=sol.lam_g, lam_x=sol.lam_x, T=sol.T)
+    files.append("solution.npz")
     ref = gait_reference(traj, source=str(prob.source), info=_jsonable({"trajopt": r, "gait": gait}))
     ref.save(out / "reference.npz")
     files.append("reference.npz")
     t, fps = sample_times(traj, cycles=2)
     write_bvh(clip_from_trajectory(art, traj.q(t), fps, source=f"diffwalk trajopt {prob.source}"), out / "gait.bvh")
     files.append("gait.bvh")
+    rp = None
     if replay:
         rp = do_replay(traj, cycles=prob.replay.cycles, control=prob.replay.control, substeps=prob.replay.substeps)
         report["replay"] = rp["report"]
@@ -155,13 +163,23 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
         files.append("replay.bvh")
         log(f"Warp replay: largest body drift {rp['report']['max_body_drift_m']} m")
     plot_joint_angles(traj, out / "joint_angles.png", motion, start)
-    plot_ground_forces(traj, out / "ground_forces.png")
+    plot_ground_forces(traj, out / "ground_forces.png", rp)
     plot_contacts(traj, out / "contacts.png", timing, motion, start)
     files += ["joint_angles.png", "ground_forces.png", "contacts.png", "report.json"]
     report["files"] = files
     report["total_seconds"] = round(time.perf_counter() - t_all, 2)
     write_json(out / "report.json", _jsonable(report))
     return {"report": report, "solution": sol, "trajectory": traj, "ocp": ocp}
+
+
+def _save_npz(path: Path, **arrays) -> Path:
+    """numpy arrays to ``path``, written to a temporary name and renamed"""
+    import os
+
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+    return path
 
 
 def _jsonable(x):

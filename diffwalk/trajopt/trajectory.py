@@ -85,9 +85,45 @@ class GaitTrajectory:
         f = np.array(f).reshape(self.model.nc, 3, len(P), order="F")  # columns: (x, y, z) per time
         return f.transpose(2, 0, 1)
 
-    def foot_forces(self, t) -> np.ndarray:
-        """total force on each contact foot, (n, nfeet, 3) [N]"""
-        f = self.contact_forces(t)
+    def point_forces(self, t) -> np.ndarray:
+        """the optimised contact forces (at the collocation points, linear in between; the
+        second half cycle mirrored: left and right feet swapped, lateral force negated),
+        (n, nc, 3) [N]"""
+        k, tau = self._split(t)
+        S = self.scheme
+        td = S.tau[S.dyn]
+        Fd = self.sol.F  # (3 nc, ndyn)
+        if S.ndyn < S.points:  # Radau: the start is the mirrored end of the half cycle
+            td = np.concatenate([[0.0], td])
+            Fd = np.concatenate([self._mirror_forces(Fd[:, -1:]), Fd], axis=1)
+        base = np.stack([np.interp(tau, td, Fd[i]) for i in range(Fd.shape[0])], 1)  # (n, 3 nc)
+        out = np.where((k % 2 == 1)[:, None], self._mirror_forces(base.T).T, base)
+        return out.reshape(len(tau), -1, 3)
+
+    def _mirror_forces(self, F):
+        """(3 nc, m) forces of the mirrored motion: each point's force moves to its mirror point"""
+        md = self.model
+        perm = self._point_mirror()
+        Fr = F.reshape(md.nc, 3, -1)
+        out = Fr[perm].copy()
+        out[:, 1] *= -1.0
+        return out.reshape(3 * md.nc, -1)
+
+    def _point_mirror(self):
+        if getattr(self, "_pm", None) is None:
+            md = self.model
+            pos, _ = md.contact_points(np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)]),
+                                       np.zeros(md.nv))
+            pos = np.array(pos)
+            mir = pos * np.array([1.0, -1.0, 1.0])
+            self._pm = np.array([int(np.argmin(np.linalg.norm(pos - m, axis=1))) for m in mir])
+        return self._pm
+
+    def foot_forces(self, t, model: bool = False) -> np.ndarray:
+        """total force on each contact foot, (n, nfeet, 3) [N]: the optimised forces (default),
+        or the contact model evaluated along the interpolated trajectory (``model=True``; its
+        friction, stiff in the slip velocity, swings between the collocation points)"""
+        f = self.contact_forces(t) if (model or getattr(self.sol, "F", None) is None) else self.point_forces(t)
         md = self.model
         out = np.zeros((f.shape[0], len(md.contact_feet), 3))
         for k in range(md.nc):
