@@ -84,7 +84,7 @@ from dataclasses import dataclass
 import nlopt
 import numpy as np
 
-from ..character.articulation import (GEOM_BOX, GEOM_CAPSULE, GEOM_SPHERE, Articulation,
+from ..character.articulation import (GEOM_BOX, GEOM_CAPSULE, GEOM_SPHERE, Articulation, contact_points,
                                       forward_kinematics, quat_from_matrix, quat_to_matrix)
 from .clip import Clip
 from .clip import forward_kinematics as clip_forward_kinematics
@@ -278,37 +278,10 @@ def resolve_maps(clip: Clip, art: Articulation, joint_map: JointMap | str | os.P
 
 
 def contact_shapes(art: Articulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Contact spheres of the character's geoms, as the simulator has them
-    (``diffwalk.sim.model.contact_points``): body (n,), centre in the body frame (n, 3),
-    radius (n,).  Spheres: their centre; capsules: the two cap centres; boxes: 8 corners, r 0."""
-    bodies, local, radius = [], [], []
-    for g in range(art.geom_count):
-        if not art.geom_contact[g]:
-            continue
-        b = int(art.geom_body[g])
-        R = quat_to_matrix(art.geom_quat[g])
-        c = np.asarray(art.geom_pos[g], dtype=float)
-        size = np.asarray(art.geom_size[g], dtype=float)
-        t = int(art.geom_type[g])
-        if t == GEOM_SPHERE:
-            pts, r = [c], size[0]
-        elif t == GEOM_CAPSULE:
-            ax = R @ np.array([0.0, 0.0, size[1]])
-            pts, r = [c - ax, c + ax], size[0]
-        elif t == GEOM_BOX:
-            pts, r = [], 0.0
-            for sx in (-1, 1):
-                for sy in (-1, 1):
-                    for sz in (-1, 1):
-                        pts.append(c + R @ (size * np.array([sx, sy, sz])))
-        else:
-            raise MotionError(f"{art.name}: unknown geom type {t}")
-        for p in pts:
-            bodies.append(b)
-            local.append(p)
-            radius.append(r)
-    return (np.array(bodies, dtype=int), np.array(local, dtype=float).reshape(-1, 3),
-            np.array(radius, dtype=float))
+    """Contact spheres of the character's geoms, as the simulator has them: body (n,), centre in
+    the body frame (n, 3), radius (n,) (``diffwalk.character.articulation.contact_points``)."""
+    bodies, local, radius = contact_points(art)
+    return bodies.astype(int), local, radius
 
 
 def _descendants(parents, root: int) -> list[int]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ..character.articulation import GEOM_BOX, GEOM_CAPSULE, GEOM_SPHERE, Articulation, quat_to_matrix
+from ..character.articulation import Articulation, contact_points
 from .kernels import make_kernels
 
 DTYPES = {"float32": wp.float32, "float64": wp.float64}
@@ -53,42 +53,6 @@ class SimOptions:
         if unknown:
             raise ValueError(f"unknown simulator option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
         return cls(**d)
-
-
-def contact_points(art: Articulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Contact spheres of the geoms: (body (n,), centre in the body frame (n, 3), radius (n,)).
-
-    Spheres are one point; capsules the two cap centres (their lowest point is always at a
-    cap); boxes their 8 corners with radius 0.
-    """
-    bodies, local, radius = [], [], []
-    for g in range(art.geom_count):
-        if not art.geom_contact[g]:
-            continue
-        b = int(art.geom_body[g])
-        R = quat_to_matrix(art.geom_quat[g])
-        c = art.geom_pos[g]
-        size = art.geom_size[g]
-        t = int(art.geom_type[g])
-        if t == GEOM_SPHERE:
-            pts, r = [c], size[0]
-        elif t == GEOM_CAPSULE:
-            ax = R @ np.array([0.0, 0.0, size[1]])
-            pts, r = [c - ax, c + ax], size[0]
-        elif t == GEOM_BOX:
-            pts, r = [], 0.0
-            for sx in (-1, 1):
-                for sy in (-1, 1):
-                    for sz in (-1, 1):
-                        pts.append(c + R @ (size * np.array([sx, sy, sz])))
-        else:
-            raise ValueError(f"unknown geom type {t}")
-        for p in pts:
-            bodies.append(b)
-            local.append(p)
-            radius.append(r)
-    return (np.array(bodies, dtype=np.int32), np.array(local, dtype=float).reshape(-1, 3),
-            np.array(radius, dtype=float))
 
 
 class Model:
