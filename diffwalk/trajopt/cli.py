@@ -5,7 +5,8 @@ clip or the standing pose), solves the collocation problem with IPOPT
 (:mod:`diffwalk.trajopt.gait`), replays the optimised torques in the Warp simulator
 (:mod:`diffwalk.trajopt.replay`) and writes into DIR:
 
-- ``reference.npz``: the optimised cycle as a Reference (``diffwalk imitate --reference``)
+- ``reference.npz``: the optimised cycle as a Reference (``diffwalk imitate DIR/reference.npz``)
+- ``solution.npz``: the collocation variables and multipliers (a warm start for a next solve)
 - ``gait.bvh``: the optimised motion on the character's skeleton (two cycles)
 - ``replay.bvh``: the Warp replay of the optimised controls
 - ``joint_angles.png``, ``ground_forces.png``, ``contacts.png``

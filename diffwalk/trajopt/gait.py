@@ -4,17 +4,22 @@ The script of the problem, in CasADi's fixed sections (DESIGN.md example 9):
 
 **Variables** (all scaled by their bounds: ``x = centre + half_width * z``, ``z`` in [-1, 1]):
 the half period ``T``; at every trajectory point the OCP coordinates ``p`` and velocities
-``v`` (:mod:`diffwalk.trajopt.gaitmodel`: Euler root, the simulator's ``qd``); at every
-dynamics point the accelerations ``a`` and the hinge torques ``u``.
+``v`` (:mod:`diffwalk.trajopt.gaitmodel`: Euler-angle root, the simulator's ``qd``); at every
+dynamics point the accelerations ``a``, the hinge torques ``u`` and (``mesh.contact_forces:
+variables``, the default) the contact forces ``f`` of the sole points.
 
 **Objective**: ``effort`` x integral of sum (u / torque_scale)^2 dt per metre travelled
-(per second when standing) + ``smoothness`` x mean (du/dt)^2 + optional ``tracking`` of a
-retargeted clip (hinges, root height, pitch, roll at the same phase), the thesis' gait priors
-``foot_switch`` and ``energy`` (smoothed clamps), and ``period`` (T near the clip's).
+(per second when standing) + ``smoothness`` (torque rates) + ``force_smoothness`` (ground
+force rates: smooth ground reaction forces that the mesh resolves, instead of impulses at
+single collocation points that the stiff contact would allow and the simulator cannot
+reproduce) + optional ``tracking`` of a retargeted clip (hinges, root height, pitch, roll at
+the same phase), the thesis' gait priors ``foot_switch`` and ``energy`` (smoothed clamps), and
+``period`` (the foot-switch period near the clip's).
 
 **Dynamics**: the implicit equations of motion ``M(q) a + c(q, v) = [0; u] - damping v +
-limits(q, v) + J_c^T f_c(q, v)`` at every dynamics point, with the simulator's smooth contact
-``f_c`` (CasadiDynamics, unchanged: no complementarity), and the collocation defects of
+limits(q, v) + J_c^T f`` at every dynamics point, with ``f`` the simulator's smooth contact law
+``f = f_c(q, v)`` (CasadiDynamics, unchanged: no complementarity) as a constraint of its own
+(or substituted, ``contact_forces: implicit``), and the collocation defects of
 ``dp/dt = kinematics(p, v)`` and ``dv/dt = a`` (:mod:`diffwalk.trajopt.collocation`).
 
 **Path constraints**: joint limits (the character's, a margin inside), torque bounds (the
@@ -25,11 +30,18 @@ schemes with controls at both ends, ``u(T) = M u(0)``) with ``M`` the left/right
 (:mod:`diffwalk.trajopt.mirror`): the second half cycle is the first one mirrored, the cycle is
 periodic and its average speed is ``speed``; ``x(0) = 0``.
 
-**Initial guess**: a retargeted clip (:mod:`diffwalk.trajopt.warmstart`) or the standing pose.
+**Initial guess**: a retargeted clip or the standing pose (:mod:`diffwalk.trajopt.warmstart`).
 
-**Solve**: IPOPT with MUMPS, exact Hessian or L-BFGS; :meth:`GaitOCP.solve` returns a
-:class:`GaitSolution` with the solve report (status, iterations, seconds, the share of time in
-function evaluations, the largest constraint violation in physical units).
+**Solve**: IPOPT with MUMPS. The constraints are linear in the variables and in the values of
+one *point function* per dynamics point (every nonlinear term: the dynamics residual, the
+contact law, ``T dp/dt``, ``T a``, clearances), so the constraint Jacobian and the Lagrangian
+Hessian are assembled from that function's SX Jacobian and Hessian, mapped over the points
+(CasADi's own MX derivatives of the mapped function take ~20x longer). Exact Hessian or
+L-BFGS, or L-BFGS for the first ``solver.lbfgs_iterations`` and exact after. A contact
+homotopy (``solver.homotopy``, :func:`diffwalk.trajopt.runner.solve_problem`) solves with a
+smoothed contact first. :meth:`GaitOCP.solve` returns a :class:`GaitSolution` with the report
+(status, iterations, seconds, CPU seconds, the share of time in function evaluations, the
+largest constraint violation in physical units by kind).
 """
 
 from __future__ import annotations

@@ -33,8 +33,11 @@ PHYSICS_HZ = 75.0
 
 
 def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", substeps: int = 8,
-           physics_hz: float = PHYSICS_HZ, duration: float | None = None) -> dict:
+           physics_hz: float = PHYSICS_HZ, duration: float | None = None, hold: str = "substep") -> dict:
     """Re-simulate ``traj`` in Warp for ``cycles`` gait cycles (or ``duration`` seconds).
+
+    ``hold``: ``substep`` (a new control every substep) or ``physics`` (one control per physics
+    step, held over its substeps, as the 75 Hz Control of a Rollout).
 
     Returns ``report`` (drift numbers), ``q_sim`` (frames, nq) and ``q_opt`` at the physics
     steps, ``t`` (frames,), ``pos_sim``/``pos_opt`` (frames, nb, 3), ``grf_sim`` (frames, nfeet,
@@ -58,6 +61,14 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
     q_opt_sub = traj.q(t_sub)
     v_opt_sub = traj.v(t_sub)
     u_mid = traj.u(t_sub[:-1] + 0.5 * h)
+    if hold == "physics":  # each physics step's control from its middle, held over its substeps
+        mid = np.repeat(np.arange(steps) * substeps + substeps // 2, substeps)
+        q_ctl, v_ctl = q_opt_sub[mid], v_opt_sub[mid]
+        u_mid = traj.u(t_sub[mid])
+    elif hold == "substep":
+        q_ctl, v_ctl = q_opt_sub[1:], v_opt_sub[1:]
+    else:
+        raise ValueError(f"hold must be substep or physics, got {hold!r}")
     nv = art.dof_count
     kp = np.asarray(art.dof_stiffness, dtype=float)[6:]
     kd = np.asarray(art.dof_drive_damping, dtype=float)[6:]
@@ -69,7 +80,7 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
         if np.any(kp <= 0):
             raise ValueError(f"{art.name}: drive replay needs every hinge driven")
         targets = np.zeros((n_sub, nv))
-        targets[:, 6:] = q_opt_sub[1:, 7:] + (u_mid + kd * v_opt_sub[1:, 6:]) / kp
+        targets[:, 6:] = q_ctl[:, 7:] + (u_mid + kd * v_ctl[:, 6:]) / kp
         c.strength.fill_(1.0)
     else:
         taus = np.zeros((n_sub, nv))
@@ -104,6 +115,7 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
     finite = bool(np.all(np.isfinite(q_sim)))
     report = {
         "control": control,
+        "hold": hold,
         "cycles": cycles if duration is None else None,
         "duration_s": round(float(t[-1]), 4),
         "substeps": substeps,
