@@ -5,6 +5,11 @@
 # simulator's (CasadiDynamics: implicit drives off, hinge torques as controls, the smooth
 # ground contact of the simulator), so the optimised torques replay in Warp.
 # Schema: diffwalk/trajopt/problem.py (unknown keys are errors).
+#
+# Measured on the 2 shared CPU cores of the development machine (python -m diffwalk.trajopt.bench):
+# from the clip, 202 IPOPT iterations, 90 s CPU (88-190 s wall, with the machine's other
+# load), success, largest constraint violation 6e-10, foot-switch period 0.629 s (clip
+# 0.627 s), Warp replay within 7 mm of the optimised body positions over one cycle.
 character: walker
 speed: 1.2                 # average forward speed [m/s]
 half_period: [0.45, 0.9]   # foot-switch period [s]: free within these bounds

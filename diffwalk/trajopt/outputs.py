@@ -157,7 +157,10 @@ def plot_joint_angles(traj: GaitTrajectory, path, clip=None, clip_start: float =
 
 def plot_ground_forces(traj: GaitTrajectory, path, replay: dict | None = None) -> Path:
     """ground reaction force of each foot over one cycle [body weights]: the optimised forces
-    (dots at the collocation points) and, dashed, the Warp replay's"""
+    (dots at the collocation points) and, dashed, the vertical force of the Warp replay (the
+    contact law at the simulated states; its friction, stiff in the slip velocity and implicit
+    in the simulator's step, is not recovered from the states, so the horizontal replay forces
+    are not drawn)"""
     import matplotlib.pyplot as plt
 
     W = traj.model.total_mass * 9.81
@@ -168,14 +171,14 @@ def plot_ground_forces(traj: GaitTrajectory, path, replay: dict | None = None) -
     for j, foot in enumerate(traj.model.contact_feet):
         for i, (ax, name) in enumerate(zip(axs, ("fore-aft (x)", "lateral (y)", "vertical (z)"))):
             line, = ax.plot(tk, fk[:, j, i], ".-", ms=3, lw=1, label=f"{foot} optimised")
-            if replay is not None:
+            if replay is not None and i == 2:
                 tr, g = replay["t"], replay["grf_sim"] / W
                 sel = tr <= traj.period + 1e-9
                 ax.plot(tr[sel], g[sel, j, i], "--", color=line.get_color(), lw=0.8, label=f"{foot} Warp replay")
             ax.set_ylabel(f"{name} [BW]")
     axs[0].legend(fontsize=7)
     axs[-1].set_xlabel("t [s]")
-    fig.suptitle("ground reaction forces (dots: collocation points; dashed: the replay in Warp)")
+    fig.suptitle("ground reaction forces (dots: collocation points; dashed: vertical force of the Warp replay)")
     fig.tight_layout()
     out = _save(fig, path)
     plt.close(fig)

@@ -41,7 +41,7 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
 
     Returns ``report`` (drift numbers), ``q_sim`` (frames, nq) and ``q_opt`` at the physics
     steps, ``t`` (frames,), ``pos_sim``/``pos_opt`` (frames, nb, 3), ``grf_sim`` (frames, nfeet,
-    3) the simulator's ground force on each foot in the last substep of each physics step [N]."""
+    3) the ground force on each foot at the simulated state after each physics step [N]."""
     import warp as wp
 
     from ..sim import Model, Simulator
@@ -91,22 +91,27 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
     foot_of_point = np.full(model.contact_point_count, -1)
     for j, f in enumerate(md.contact_feet):
         foot_of_point[md.dyn.cp_body == art.body_index(f)] = j
-    grf = [np.full((len(md.contact_feet), 3), np.nan)]
+    qd_sim = [v_opt_sub[0].copy()]
     t0 = time.perf_counter()
     for n in range(n_sub):
         if control == "drive":
             c.target.assign(targets[n: n + 1])
         else:
             c.tau.assign(taus[n: n + 1])
-        sc = sim.step(a, b, c, h)
+        sim.step(a, b, c, h)
         a, b = b, a
         if (n + 1) % substeps == 0:
             q_sim.append(a.q.numpy()[0].copy())
-            f = sc.cp_force.numpy()[0]
-            grf.append(np.stack([f[foot_of_point == j].sum(0) for j in range(len(md.contact_feet))]))
+            qd_sim.append(a.qd.numpy()[0].copy())
     seconds = time.perf_counter() - t0
-    q_sim = np.array(q_sim)
+    q_sim, qd_sim = np.array(q_sim), np.array(qd_sim)
     q_opt = q_opt_sub[::substeps]
+    # ground force on each foot at the simulated states: the contact law (continuous time) at
+    # the state after each physics step (the step's friction is implicit in the velocity, so
+    # this, not the step's explicit force, is the force that acted)
+    fc = np.array(md.dyn.contact_forces.map(len(q_sim))(q_sim.T, qd_sim.T, 0.0))  # (ncp, 3 n)
+    fc = fc.reshape(md.dyn.ncp, 3, len(q_sim), order="F").transpose(2, 0, 1)
+    grf = np.stack([fc[:, foot_of_point == j].sum(1) for j in range(len(md.contact_feet))], 1)
     t = t_sub[::substeps]
     pos_sim, _ = forward_kinematics(art, q_sim)
     pos_opt, _ = forward_kinematics(art, q_opt)
@@ -130,4 +135,4 @@ def replay(traj: GaitTrajectory, *, cycles: int = 1, control: str = "drive", sub
         "seconds": round(seconds, 3),
     }
     return {"report": report, "t": t, "q_sim": q_sim, "q_opt": q_opt, "pos_sim": pos_sim, "pos_opt": pos_opt,
-            "drift": err, "grf_sim": np.array(grf)}
+            "drift": err, "grf_sim": grf}
