@@ -29,12 +29,18 @@ def main(argv=None) -> int:
     p.add_argument("--grad-max-worlds", type=int, default=16384, help="largest world count for forward+backward")
     p.add_argument("--min-time", type=float, default=0.5)
     p.add_argument("--format", choices=("text", "json"), default="text")
+    p.add_argument("--fast-math", action="store_true", help="compile the simulator's kernels with CUDA fast math")
     a = p.parse_args(argv)
     wp.config.log_level = wp.LOG_WARNING
     art = load_character("walker")
     rows = []
     for layout in a.layouts:
         wb = WarpBench(art, a.device, layout=layout)
+        if a.fast_math:
+            for k in vars(wb.model.kernels).values():
+                if isinstance(k, wp.Kernel):
+                    k.module.options["fast_math"] = True
+                    k.module.mark_modified()
         warm = wb.warmup(8)
         for W in a.worlds:
             sc = Scenario(art, W, a.steps, 8, 0)
@@ -43,6 +49,7 @@ def main(argv=None) -> int:
                 timers["grad"] = wb.grad_timer(Scenario(art, W, a.grad_steps, 8, 0))
             runs = _interleave(timers, a.min_time, 50, 2)
             row = {"device": str(wb.device), "layout": layout, "worlds": W, "warmup_s": round(warm, 1),
+                   "fast_math": bool(a.fast_math),
                    "warp_substeps_per_s": sc.total_substeps / statistics.median(runs["simulate"])}
             if "grad" in runs:
                 n = W * a.grad_steps * 8

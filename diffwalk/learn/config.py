@@ -157,20 +157,20 @@ class GradientConfig(ConfigBase):
     """Trajectory gradients through the simulator with demonstration replay (DiffMimic-style,
     short windows as in SHAC without a critic)."""
 
-    worlds: int = 32
-    """worlds per gradient window (32 x 8 decisions: 256 environment steps per update)"""
-    horizon: int = 8
+    worlds: int = 64
+    """worlds per gradient window (64 x 4 decisions: 256 environment steps per update)"""
+    horizon: int = 4
     """decisions per gradient window (each window continues the worlds' previous state)"""
     lr: float = 1e-3
     lr_final: float = 1e-4
     """cosine decay of the learning rate to this over the run"""
     grad_clip: float = 1.0
     """global norm to which the policy gradient is clipped"""
-    max_env_steps: int = 160_000
+    max_env_steps: int = 100_000
     """stop after this many environment steps (decisions of all worlds)"""
     max_minutes: float = 28.0
     """... or after this much wall time"""
-    eval_every: int = 50
+    eval_every: int = 20
     """iterations between evaluations (pose error of a looped playback)"""
     eval_seconds: float = 10.0
     """simulated seconds of the periodic evaluations (the final one uses EvalConfig)"""
@@ -208,7 +208,7 @@ class PPOConfig(ConfigBase):
     max_grad_norm: float = 0.5
     max_env_steps: int = 2_000_000
     max_minutes: float = 30.0
-    eval_every_steps: int = 50_000
+    eval_every_steps: int = 10_000
 
     def __post_init__(self):
         n = type(self).__name__

@@ -17,20 +17,8 @@ import torch
 from ..character import Articulation
 
 
-def _quat_mul(a, b):
-    ax, ay, az, aw = a.unbind(-1)
-    bx, by, bz, bw = b.unbind(-1)
-    return torch.stack([aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx,
-                        aw * bz + ax * by - ay * bx + az * bw,
-                        aw * bw - ax * bx - ay * by - az * bz], -1)
-
-
-def _rotate(q, v):
-    u = q[..., :3]
-    w = q[..., 3:4]
-    t = 2.0 * torch.cross(u, v, dim=-1)
-    return v + w * t + torch.cross(u, t, dim=-1)
+from ..sim.torch_bridge import _quat_mul  # noqa: E402
+from ..sim.torch_bridge import quat_rotate as _rotate  # noqa: E402
 
 
 class LevelKinematics:

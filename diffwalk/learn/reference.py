@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
 from ..character import Articulation
@@ -11,10 +10,10 @@ from ..motion.reference import Reference
 
 
 def load_reference(clip_path, art: Articulation) -> tuple[Reference, str]:
-    """The reference of a clip (or a saved reference ``.npz``) for ``art`` and which
-    retargeter made it: ``diffwalk.motion.retarget`` when present, else the stand-in
-    :mod:`diffwalk.learn.interim_retarget`."""
+    """The reference of a clip retargeted to ``art`` by :func:`diffwalk.motion.retarget.retarget`
+    (or a saved reference ``.npz``, e.g. the output of ``diffwalk trajopt``), and where it came from."""
     from ..motion import read
+    from ..motion.retarget import retarget
 
     path = Path(clip_path)
     if path.suffix.lower() == ".npz":
@@ -22,14 +21,5 @@ def load_reference(clip_path, art: Articulation) -> tuple[Reference, str]:
         if ref.character != art.name:
             raise MotionError(f"{path}: reference of character {ref.character!r}, not {art.name!r}")
         return ref, "file"
-    clip = read(path)
-    try:
-        mod = importlib.import_module("diffwalk.motion.retarget")
-        fn = getattr(mod, "retarget")
-    except (ImportError, AttributeError):
-        from .interim_retarget import retarget_clip
-
-        return retarget_clip(clip, art, source=str(path)), "diffwalk.learn.interim_retarget"
-    out = fn(clip, art)
-    ref = getattr(out, "reference", out)  # retarget() returns a RetargetResult holding the Reference
-    return ref, "diffwalk.motion.retarget"
+    out = retarget(read(path), art)
+    return getattr(out, "reference", out), "diffwalk.motion.retarget"

@@ -77,6 +77,9 @@ def main(argv=None) -> int:
         try:
             row = run_one(prob, replay=not args.no_replay, log=lambda s: print("  " + s, file=sys.stderr, flush=True))
         except Exception as e:  # a failed configuration is a row too
+            import traceback
+
+            traceback.print_exc()
             row = {"method": m, "intervals": n, "hessian": h, "warm_start": w, "error": f"{type(e).__name__}: {e}"}
         rows.append(row)
         print(json.dumps(row), flush=True)
