@@ -10,7 +10,9 @@ held for 8 substeps (timestep 1/600 s), float32 for Warp. For each world count (
   launch, two States reused), the production non-differentiable path;
 - ``warp_step_substeps_per_s``: ``Simulator.step`` once per substep on a ``diffwalk.sim.Tape`` through a
   :class:`~diffwalk.sim.rollout.Rollout` (one State and Scratch per substep), the forward of
-  the differentiable path;
+  the differentiable path; the Rollout is made once and run at every repeat, so from the
+  second repeat on each substep replays the launches it recorded (as a training loop's
+  rollouts do);
 - ``warp_grad_substeps_per_s``: that same rollout recorded on the tape plus
   ``tape.backward`` of a scalar loss (sum of the final root heights), timed together;
 - ``mujoco_substeps_per_s``: MuJoCo on :func:`~diffwalk.character.mjcf.export_mjcf` of the

@@ -106,3 +106,71 @@ def test_gradcheck_cli_json(capsys):
     assert rc == 0 and out["passed"] is True
     for c in out["cases"]:
         assert set(c) >= {"name", "horizon", "cosine", "max_rel_err", "grad_norm", "nan_count"}
+
+
+def _taped_grads(sim, ro, tape_cls):
+    """gradients of the final root heights w.r.t. the initial state, the targets and the masses"""
+    import warp as wp
+
+    tape = tape_cls()
+    with tape:
+        ro.run()
+    seed = np.zeros((ro.world_count, sim.model.coord_count))
+    seed[:, 2] = 1.0
+    tape.backward(grads={ro.final.q: wp.array(seed, dtype=wp.float64)})
+    out = [ro.final.q.numpy().copy(), ro.initial.q.grad.numpy().copy(), ro.initial.qd.grad.numpy().copy(),
+           np.stack([c.target.grad.numpy() for c in ro.controls]), sim.model.body_mass.grad.numpy().copy()]
+    tape.zero()
+    return out
+
+
+@pytest.mark.parametrize("layout", ["world_major", "world_minor"])
+def test_replayed_steps_give_the_same_gradients(layout):
+    """a taped substep records its launches once per Scratch: running a Rollout again (on a
+    new tape, after tape.zero) replays them, with bit-identical gradients, and tape.zero
+    leaves no gradient behind (the scratch sets' gradients are one array each)"""
+    import warp as wp
+
+    from diffwalk.sim import Simulator, Tape
+    from diffwalk.sim.rollout import Rollout
+
+    art = load_character("walker")
+    model = Model(art, dtype="float64", requires_grad=True, layout=layout)
+    sim = Simulator(model)
+    ro = Rollout(sim, 2, 3, 8, 1.0 / PHYSICS_HZ)
+    ro.set_targets(np.tile(gc.stepping_targets(art, 3, 1.0 / PHYSICS_HZ)[:, None], (1, 2, 1)))
+    first = _taped_grads(sim, ro, Tape)
+    records = [sc._taped for sc in ro.scratch]
+    again = _taped_grads(sim, ro, wp.Tape)
+    assert all(sc._taped is r for sc, r in zip(ro.scratch, records))  # replayed, not recorded again
+    fresh = Rollout(sim, 2, 3, 8, 1.0 / PHYSICS_HZ)
+    fresh.set_targets(np.tile(gc.stepping_targets(art, 3, 1.0 / PHYSICS_HZ)[:, None], (1, 2, 1)))
+    other = _taped_grads(sim, fresh, Tape)
+    for a, b, c in zip(first, again, other):
+        assert np.abs(a).sum() > 0
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    assert not np.any(ro.scratch[0].buffer.grad.numpy()) and not np.any(ro.scratch[0].c_ww.grad.numpy())
+    assert not np.any(ro.initial.q.grad.numpy()) and not np.any(model.body_mass.grad.numpy())
+    # a Scratch stepped with other States records again
+    ro.scratch[0], ro.scratch[8] = ro.scratch[8], ro.scratch[0]
+    swapped = _taped_grads(sim, ro, Tape)
+    assert ro.scratch[0]._taped is not records[8]
+    for a, b in zip(first, swapped):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_scratch_arrays_are_views_of_one_buffer():
+    from diffwalk.sim import Scratch
+
+    model = Model(load_character("walker"), dtype="float32", layout="world_minor")
+    sc = Scratch(model, 5, True)
+    lo, hi = sc.buffer.ptr, sc.buffer.ptr + sc.buffer.capacity
+    glo = sc.buffer.grad.ptr
+    for name in ("x_pos", "c_ww", "cp_force", "hoff", "dqd"):
+        a = getattr(sc, name)
+        assert lo <= a.ptr and a.ptr + a.capacity <= hi and a.ptr % 64 == lo % 64
+        assert a.grad.ptr - glo == a.ptr - lo
+        assert a.shape[-1] == 5  # world_minor: (items, worlds)
+    assert sc.cp_force.shape == (model.contact_point_count, 5)
+    assert sc.contact_forces().shape == (5, model.contact_point_count, 3)

@@ -4,15 +4,15 @@ A *decision* holds one control (drive targets and strengths) for ``frame_skip`` 
 of ``substeps`` substeps each (SPEC: physics at 75 Hz, a decision every 5 physics steps; 8
 substeps: 40 substeps of 1/600 s per decision).
 
-Why not :class:`diffwalk.sim.torch_bridge.TorchSim` directly: it allocates a State and a Scratch
-per substep on every call (about half the time of a taped forward pass at 64 worlds) and runs
-everything on one thread. Here the worlds are split into ``threads`` chunks; each chunk's
+Why not :class:`diffwalk.sim.torch_bridge.TorchSim` directly: it runs everything on one
+thread. Here the worlds are split into ``threads`` chunks; each chunk's
 substeps are launched from its own Python thread (Warp releases the GIL inside a CPU launch,
 so two chunks run on two cores) -- except the taped forward pass: Warp's tape is
 process-global, so each chunk is recorded on its own tape one after the other; the backward
-passes (about 80% of the time) then run on one thread per chunk. States and scratch
+passes (most of the time) then run on one thread per chunk. States and scratch
 buffers come from a pool and are reused after their backward pass (their gradients are zeroed
-there). The arithmetic is the simulator's own ``Simulator.step`` / ``Simulator.simulate``.
+there), so each substep's launches, recorded the first time, are replayed (see
+``Simulator.step``). The arithmetic is the simulator's own ``Simulator.step`` / ``Simulator.simulate``.
 
 ``DecisionSim.step(q, qd, target, strength)`` is differentiable w.r.t. all four inputs when
 any of them requires grad; otherwise it takes the fast non-differentiable path
@@ -41,8 +41,7 @@ class _Buffers:
         self.tape: wp.Tape | None = None
         grads = [a.grad for s in self.states for a in (s.q, s.qd)]
         grads += [a.grad for a in (self.control.target, self.control.strength, self.control.tau)]
-        for sc in self.scratch:
-            grads += [v.grad for v in vars(sc).values() if isinstance(v, wp.array) and v.grad is not None]
+        grads += [sc.buffer.grad for sc in self.scratch]  # each scratch set's gradients are one array
         self.grads = [g for g in grads if g is not None]
 
     def zero_grads(self):

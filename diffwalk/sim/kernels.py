@@ -20,17 +20,18 @@ from the world origin.
 
 The stages are wp.funcs (``stage_kinematics`` 1-2, ``stage_dynamics`` 3-6, ``stage_solve`` 7,
 ``stage_integrate`` 8). Off a tape, ``step_kernel`` runs them in one launch and
-``multi_step_kernel`` runs several substeps in one launch. On a tape each stage is its own
-kernel with the stage's body inlined (a kernel calling a wp.func replays the function's
-forward once more in its adjoint), and the solve has a hand-written adjoint
-(``solve_adjoint_kernel``: one more solve with the factors and an outer product) instead of
-Warp's replay of the factorisation.
+``multi_step_kernel`` runs several substeps in one launch. On a tape a substep is three
+kernels with the stages' bodies inlined (a kernel calling a wp.func replays the function's
+forward once more in its adjoint): kinematics and dynamics in one, the solve, the
+integration; the solve has a hand-written adjoint (``solve_adjoint_kernel``: one more solve
+with the factors and an outer product) instead of Warp's replay of the factorisation.
 
 Differentiability: every intermediate is written once to a scratch array (or initialised
 once and then only accumulated with atomic adds) before it is read, within one kernel — an
-array stored by one kernel and accumulated by another breaks Warp's adjoint — and loops over
-bodies and dofs run over index ranges, never over mutated locals. That is what Warp's reverse
-mode needs to replay dynamic loops correctly.
+array stored by one kernel and accumulated by another breaks Warp's adjoint (the adjoint of a
+store zeroes the gradient of the element stored) — and loops over bodies and dofs run over
+index ranges, never over mutated locals. That is what Warp's reverse mode needs to replay
+dynamic loops correctly.
 """
 
 
@@ -45,22 +46,34 @@ import warp as wp
 _OPTIONS = {"optimization_level": 3}
 
 
-def _inline_kernel(func, namespace: dict, dtype):
-    """A kernel whose body is ``func``'s body with ``w = wp.tid()``; ``func(w, *args)`` is a
-    wp.func of the same module. Built from the function's source text."""
-    src = textwrap.dedent(inspect.getsource(func.func))
-    lines = src.splitlines()
-    start = next(i for i, ln in enumerate(lines) if ln.startswith("def "))
-    end = next(i for i, ln in enumerate(lines) if ln.rstrip().endswith("):") and i >= start)
-    header = "\n".join(lines[start:end + 1])
-    header = header.replace("(\n    w: int,\n", "(\n", 1)
-    if "w: int" in header:
-        raise ValueError(f"{func.key}: expected 'w: int' as the first parameter")
-    name = f"{func.func.__name__}_kernel"
-    header = header.replace(f"def {func.func.__name__}(", f"def {name}(", 1)
-    body = "\n".join(lines[end + 1:])
-    text = header + "\n    w = wp.tid()\n" + body + "\n"
-    filename = f"<diffwalk {name} {dtype.__name__} {id(func)}>"
+def _inline_kernel(funcs, namespace: dict, dtype):
+    """A kernel whose body is the bodies of ``funcs`` one after the other, with ``w = wp.tid()``;
+    each ``func(w, *args)`` is a wp.func of the same module. Its parameters are those of the
+    funcs, merged keeping each func's order (a name means the same argument in every func; a
+    new one goes before the next parameter already there). Built from the functions' source text."""
+    params, types, bodies = [], {}, []
+    for func in funcs:
+        src = textwrap.dedent(inspect.getsource(func.func))
+        lines = src.splitlines()
+        start = next(i for i, ln in enumerate(lines) if ln.startswith("def "))
+        end = next(i for i, ln in enumerate(lines) if ln.rstrip().endswith("):") and i >= start)
+        header = lines[start + 1:end]
+        if not header or header[0].strip() != "w: int,":
+            raise ValueError(f"{func.key}: expected 'w: int' as the first parameter, one parameter per line")
+        own = [tuple(x.strip() for x in ln.strip().rstrip(",").partition(":")[::2]) for ln in header[1:]]
+        for i, (pname, annotation) in enumerate(own):
+            if pname in types:
+                if types[pname] != annotation:
+                    raise ValueError(f"{func.key}: parameter {pname} differs from an earlier stage's")
+                continue
+            later = [params.index(q) for q, _ in own[i + 1:] if q in types]
+            params.insert(min(later) if later else len(params), pname)
+            types[pname] = annotation
+        bodies.append("\n".join(lines[end + 1:]))
+    name = "_".join(f.func.__name__ for f in funcs) + "_kernel"
+    text = (f"def {name}(\n" + "".join(f"    {k}: {types[k]},\n" for k in params) + "):\n"
+            + "    w = wp.tid()\n" + "\n".join(bodies) + "\n")
+    filename = f"<diffwalk {name} {dtype.__name__} {id(funcs[0])}>"
     linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
     exec(compile(text, filename, "exec"), namespace)
     return wp.kernel(namespace[name], module="unique", module_options=_OPTIONS)
@@ -537,13 +550,13 @@ def _make_kernels(dtype, layout: str):
         w = wp.tid()
         substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr, q_out, qd_out)
 
-    # the differentiable stages as kernels with the stage's body inlined (a kernel calling a
-    # wp.func replays the function's forward once more in its adjoint: inlining saves ~35 %)
+    # the differentiable stages as kernels with the stages' bodies inlined (a kernel calling a
+    # wp.func replays the function's forward once more in its adjoint: inlining saves ~35 %);
+    # kinematics and dynamics in one kernel (one launch less per substep and its adjoint)
     ns = dict(wp=wp, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, ModelData=ModelData, ScratchData=ScratchData,
               softplus=softplus, sigmoid=sigmoid, clamp_scale=clamp_scale, quat_exp_local=quat_exp_local)
-    kinematics_kernel = _inline_kernel(stage_kinematics, ns, dtype)
-    dynamics_kernel = _inline_kernel(stage_dynamics, ns, dtype)
-    integrate_kernel = _inline_kernel(stage_integrate, ns, dtype)
+    kinematics_dynamics_kernel = _inline_kernel([stage_kinematics, stage_dynamics], ns, dtype)
+    integrate_kernel = _inline_kernel([stage_integrate], ns, dtype)
 
     @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def solve_kernel(model: ModelData, scr: ScratchData):
@@ -610,7 +623,7 @@ def _make_kernels(dtype, layout: str):
 
     return SimpleNamespace(
         layout=layout, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
-        kinematics=kinematics_kernel, dynamics=dynamics_kernel, solve=solve_kernel,
+        kinematics_dynamics=kinematics_dynamics_kernel, solve=solve_kernel,
         solve_adjoint=solve_adjoint_kernel, integrate=integrate_kernel,
         ModelData=ModelData, ScratchData=ScratchData,
         softplus=softplus, sigmoid=sigmoid, quat_exp_local=quat_exp_local,

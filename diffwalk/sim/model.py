@@ -9,14 +9,20 @@ Every batched array has shape ``(world_count, ...)``.
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
+import warp._src.context as _wp_context
 
 from ..character.articulation import Articulation, contact_points
 from .kernels import make_kernels
+
+_cpu_args_structs = getattr(_wp_context, "_build_cpu_args_structs", None)
+"""Warp's packing of a CPU launch's arguments, which ``Launch.launch`` repeats at every call
+(private to Warp; where it is missing, replays go through ``Launch.launch``)"""
 
 DTYPES = {"float32": wp.float32, "float64": wp.float64}
 
@@ -204,59 +210,58 @@ class Control:
         return self.target.shape[0]
 
 
+_SCRATCH_FIELDS = (
+    ("x_pos", "vec3", "body"), ("x_rot", "quat", "body"), ("s_ang", "vec3", "dof"), ("s_lin", "vec3", "dof"),
+    ("v_ang", "vec3", "body"), ("v_lin", "vec3", "body"), ("a_ang", "vec3", "body"), ("a_lin", "vec3", "body"),
+    ("f_ang", "vec3", "body"), ("f_lin", "vec3", "body"), ("c_ww", "mat33", "body"), ("c_wv", "mat33", "body"),
+    ("c_vv", "mat33", "body"), ("cp_force", "vec3", "contact"), ("hdiag", "scalar", "dof"),
+    ("hoff", "scalar", "pair"), ("lmat", "scalar", "pair"), ("dvec", "scalar", "dof"), ("rhs", "scalar", "dof"),
+    ("dqd", "scalar", "dof"),
+)
+"""the arrays of a Scratch, the fields of kernels.ScratchData: name, element type, what it has one of"""
+
+
 class Scratch:
-    """Intermediate arrays of one substep (one set per substep on a tape)."""
+    """Intermediate arrays of one substep (one set per substep on a tape), shape (world_count,
+    items) (``world_minor`` layout: (items, world_count)); among them ``cp_force``, the contact
+    force per contact point (world frame) [N]; ``hdiag``, the mass matrix diagonal (plus implicit
+    terms), factorised in place; ``hoff``, its entries (dof, ancestor dof) in the order of
+    ``Model.dof_anc``.
+
+    The arrays are views of one allocation, ``buffer``, and their gradients views of
+    ``buffer.grad``: a set is one allocation, and one memset zeroes all its gradients.
+    """
 
     def __init__(self, model: Model, world_count: int, requires_grad: bool):
         k = model.kernels
-        nb, nv, ncp = model.body_count, model.dof_count, max(model.contact_point_count, 1)
-        dev = model.device
-
-        minor = model.layout == "world_minor"
-
-        def z(shape, dt):
-            if minor:  # (item, world): neighbouring worlds contiguous
-                shape = tuple(shape[1:]) + (shape[0],)
-            return wp.zeros(shape, dtype=dt, device=dev, requires_grad=requires_grad)
-
         W = world_count
+        counts = {"body": model.body_count, "dof": model.dof_count, "contact": max(model.contact_point_count, 1),
+                  "pair": max(model.dof_pair_count, 1)}
+        types = {"vec3": k.vec3, "quat": k.quat, "mat33": k.mat33, "scalar": model.dtype}
+        minor = model.layout == "world_minor"
+        align = max(64 // wp.types.type_size_in_bytes(model.dtype), 1)  # each array starts a cache line
+        views, total = [], 0
+        for name, tname, cname in _SCRATCH_FIELDS:
+            dt = types[tname]
+            inner = tuple(getattr(dt, "_shape_", ()))  # (3,) for vec3, (3, 3) for mat33, () for scalars
+            shape = (counts[cname], W) if minor else (W, counts[cname])
+            size = int(np.prod(shape + inner))
+            views.append((name, dt, shape + inner, total, size))
+            total += -(-size // align) * align
+        self.buffer = wp.zeros(total, dtype=model.dtype, device=model.device, requires_grad=requires_grad)
+        """the memory of every array of the set, in scalars of the model's dtype"""
         self.world_count = W
-        self.x_pos = z((W, nb), k.vec3)
-        self.x_rot = z((W, nb), k.quat)
-        self.s_ang = z((W, nv), k.vec3)
-        self.s_lin = z((W, nv), k.vec3)
-        self.v_ang = z((W, nb), k.vec3)
-        self.v_lin = z((W, nb), k.vec3)
-        self.a_ang = z((W, nb), k.vec3)
-        self.a_lin = z((W, nb), k.vec3)
-        self.f_ang = z((W, nb), k.vec3)
-        self.f_lin = z((W, nb), k.vec3)
-        self.c_ww = z((W, nb), k.mat33)
-        self.c_wv = z((W, nb), k.mat33)
-        self.c_vv = z((W, nb), k.mat33)
-        self.cp_force = z((W, ncp), k.vec3)
-        """contact force per contact point (world) [N], shape (world_count, points)"""
-        npair = max(model.dof_pair_count, 1)
-        self.hdiag = z((W, nv), model.dtype)
-        """mass matrix diagonal (plus implicit terms), factorised in place"""
-        self.hoff = z((W, npair), model.dtype)
-        """mass matrix entries (dof, ancestor dof) in the order of Model.dof_anc"""
-        self.lmat = z((W, npair), model.dtype)
-        self.dvec = z((W, nv), model.dtype)
-        self.rhs = z((W, nv), model.dtype)
-        self.dqd = z((W, nv), model.dtype)
-
-        self.data = model.kernels.ScratchData()
+        self.requires_grad = requires_grad
+        self.data = k.ScratchData()
         """the launch struct holding these arrays"""
-        for name in ("x_pos", "x_rot", "s_ang", "s_lin", "v_ang", "v_lin", "a_ang", "a_lin", "f_ang", "f_lin",
-                     "c_ww", "c_wv", "c_vv", "cp_force", "hdiag", "hoff", "lmat", "dvec", "rhs", "dqd"):
-            setattr(self.data, name, getattr(self, name))
-        if requires_grad:
-            self.data_adjoint = _adjoint_struct(model.kernels.ScratchData, self.data)
-            _PREBUILT_ADJOINTS[id(self.data)] = self.data_adjoint
-
-    def __del__(self):
-        _PREBUILT_ADJOINTS.pop(id(getattr(self, "data", None)), None)
+        for name, dt, shape, offset, size in views:
+            a = _view(self.buffer, offset, dt, shape[:2])
+            setattr(self, name, a)
+            setattr(self.data, name, a)
+        self.data_adjoint = _adjoint_struct(k.ScratchData, self.data) if requires_grad else None
+        """the same struct holding the arrays' gradients"""
+        self._taped = None
+        """the launches of the last taped substep that used this set (see Simulator.step)"""
 
     def contact_forces(self) -> np.ndarray:
         """contact force per world and contact point (world frame) [N], shape (W, points, 3)"""
@@ -264,25 +269,20 @@ class Scratch:
         return f if f.shape[0] == self.world_count else np.swapaxes(f, 0, 1)
 
 
+def _view(buffer: wp.array, offset: int, dtype, shape: tuple) -> wp.array:
+    """an array of ``dtype`` viewing ``buffer`` from its element ``offset`` on, its gradient the
+    same view of ``buffer.grad`` (made as Warp makes its own views: slicing and reshaping
+    would make several arrays each)"""
+    grad = None if buffer.grad is None else _view(buffer.grad, offset, dtype, shape)
+    ptr = buffer.ptr + offset * wp.types.type_size_in_bytes(buffer.dtype)
+    a = wp.array(ptr=ptr, dtype=dtype, shape=shape, device=buffer.device, copy=False, grad=grad)
+    a._ref = buffer  # keeps the memory alive
+    return a
+
+
 class Tape(wp.Tape):
-    """``wp.Tape`` that reuses the adjoint of a launch struct instead of rebuilding it at every
-    recorded launch (the Model's and each Scratch's struct hold dozens of arrays). Gradients are
-    the same as with ``wp.Tape``; the backward pass of a rollout is several times cheaper in Python."""
-
-    def get_adjoint(self, a):
-        if wp._src.types.is_struct(a):
-            adj = self.gradients.get(a)
-            if adj is None:
-                adj = _PREBUILT_ADJOINTS.get(id(a))
-                if adj is not None:
-                    self.gradients[a] = adj
-            if adj is not None:
-                return adj
-        return super().get_adjoint(a)
-
-
-_PREBUILT_ADJOINTS: dict = {}
-"""id(launch struct) -> its adjoint struct, built once by the owner of the struct"""
+    """``wp.Tape`` (kept for compatibility: ``Simulator.step`` records its own adjoint launches,
+    so a plain ``wp.Tape`` is as fast)."""
 
 
 def _adjoint_struct(struct_type, src):
@@ -297,9 +297,75 @@ def _adjoint_struct(struct_type, src):
 
 def _active_tape():
     """the wp.Tape being recorded, if any"""
-    from warp._src.context import runtime
+    return _wp_context.runtime.tape
 
-    return getattr(runtime, "tape", None)
+
+def _replay(launch):
+    """(function, arguments) that run a launch made by ``wp.launch(..., record_cmd=True)``.
+
+    On the CPU the kernel's entry point with argument structs packed once (what
+    ``Launch.launch`` does, minus packing the structs again at every call: several times the
+    cost of a small kernel at one world); elsewhere ``Launch.launch`` (on CUDA it packs nothing).
+    """
+    if launch.device.is_cpu and launch.block_dim <= 1 and _cpu_args_structs is not None:
+        args, adj = _cpu_args_structs(launch.kernel, launch.hooks, launch.params, launch.adjoint)
+        bounds = ctypes.byref(launch.params[0])
+        if launch.adjoint:
+            return launch.hooks.backward, (bounds, ctypes.byref(args), ctypes.byref(adj))
+        return launch.hooks.forward, (bounds, ctypes.byref(args))
+    return launch.launch, ()
+
+
+class _TapedStep:
+    """One substep on a tape: its forward launches and, in reverse order, their adjoints
+    (Warp's generated adjoints of the stage kernels, the hand-written adjoint of the solve),
+    made once for a Scratch and a pair of States and replayed."""
+
+    def __init__(self, sim: "Simulator", key: tuple, state_in: State, state_out: State, control: Control,
+                 scratch: Scratch, dt: float):
+        m, k = sim.model, sim.model.kernels
+        W, dev = state_in.world_count, m.device
+        md, mda = sim._model_data(dt), sim._model_adjoint(dt)
+        sd, sda = scratch.data, scratch.data_adjoint
+        a, b, c = state_in, state_out, control
+        g = lambda x: x.grad  # noqa: E731
+        ybuf = sim._ybuf(W)
+
+        def rec(kernel, inputs, outputs=(), adj_inputs=None, adj_outputs=()):
+            return wp.launch(kernel, dim=W, device=dev, inputs=list(inputs), outputs=list(outputs),
+                             adj_inputs=list(adj_inputs or ()), adj_outputs=list(adj_outputs),
+                             adjoint=adj_inputs is not None, record_cmd=True)
+
+        kd = [md, a.q, a.qd, c.target, c.strength, c.tau, sd]
+        integ_in, integ_out = [md, a.q, a.qd, sd], [b.q, b.qd]
+        fwd = [rec(k.kinematics_dynamics, kd), rec(k.solve, [md, sd]), rec(k.integrate, integ_in, integ_out)]
+        adj = [
+            rec(k.integrate, integ_in, integ_out, [mda, g(a.q), g(a.qd), sda], [g(b.q), g(b.qd)]),
+            rec(k.solve_adjoint, [md, sd, g(scratch.dqd), g(scratch.rhs), g(scratch.hdiag), g(scratch.hoff), ybuf]),
+            rec(k.kinematics_dynamics, kd, (), [mda, g(a.q), g(a.qd), g(c.target), g(c.strength), g(c.tau), sda]),
+        ]
+        self.key = key
+        self.launches = (fwd, adj)
+        """the recorded launches (they also hold the arrays that the replays point to)"""
+        self.replays = ([_replay(x) for x in fwd], [_replay(x) for x in adj])
+        arrays = [scratch.buffer, a.q, a.qd, b.q, b.qd, c.target, c.strength, c.tau,
+                  m.body_mass, m.dof_stiffness, m.dof_drive_damping]
+        self.gradients = {x: x.grad for x in arrays if x.grad is not None}
+        """what the tape zeroes: the gradients the adjoints accumulate into"""
+
+    def forward(self) -> None:
+        self._run(0)
+
+    def backward(self) -> None:
+        self._run(1)
+
+    def _run(self, i: int) -> None:
+        if getattr(_wp_context.runtime, "_apic_capture", None) is None:
+            for fn, args in self.replays[i]:
+                fn(*args)
+        else:  # a CPU graph capture sees only launches made through Warp
+            for launch in self.launches[i]:
+                launch.launch()
 
 
 class Simulator:
@@ -345,40 +411,48 @@ class Simulator:
             self._model_structs[dt] = sd
         return sd
 
+    def _model_adjoint(self, dt: float):
+        """the adjoint of ``_model_data(dt)``: the gradients of the model's parameters"""
+        key = ("adjoint", dt)
+        if key not in self._model_structs:
+            self._model_structs[key] = _adjoint_struct(self.model.kernels.ModelData, self._model_data(dt))
+        return self._model_structs[key]
+
     def step(self, state_in: State, state_out: State, control: Control, dt: float,
              scratch: Scratch | None = None) -> Scratch:
         """Advance every world by one substep of ``dt`` seconds; returns the scratch used.
 
-        On a ``wp.Tape`` pass a fresh ``Scratch`` per substep (``Rollout`` does), so that no
-        array read earlier on the tape is overwritten.
+        On a ``wp.Tape`` pass a fresh ``Scratch`` with gradients per substep (``Rollout``
+        does), so that no array read earlier on the tape is overwritten. The taped step is
+        three launches (kinematics and dynamics, the solve, the integration) and one backward
+        function on the tape (their adjoints). They are recorded once per Scratch: a Scratch
+        stepped again with the same States, Control and ``dt`` (a Rollout run again, on a new
+        tape or after ``tape.reset()``) replays them, which costs a few microseconds of Python.
         """
         m = self.model
         W = state_in.world_count
         if scratch is None:
             scratch = self.scratch(W, state_in.q.requires_grad)
-        md = self._model_data(dt)
         tape = _active_tape()
+        arrays = (state_in.q, state_in.qd, state_out.q, state_out.qd, control.target, control.strength, control.tau)
+        if tape is not None and not scratch.requires_grad:
+            if any(a.grad is not None for a in arrays):
+                raise ValueError("Simulator.step on a tape needs a Scratch with requires_grad=True")
+            tape = None  # nothing to differentiate
         if tape is None:
             wp.launch(m.kernels.step, dim=W, device=m.device,
-                      inputs=[md, state_in.q, state_in.qd, control.target, control.strength, control.tau, scratch.data],
+                      inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength,
+                              control.tau, scratch.data],
                       outputs=[state_out.q, state_out.qd])
             return scratch
-        # on a tape: the stages as separate launches, the linear solve with a hand-written adjoint
-        k = m.kernels
-        wp.launch(k.kinematics, dim=W, device=m.device, inputs=[md, state_in.q, state_in.qd, scratch.data])
-        wp.launch(k.dynamics, dim=W, device=m.device,
-                  inputs=[md, state_in.q, state_in.qd, control.target, control.strength, control.tau, scratch.data])
-        wp.launch(k.solve, dim=W, device=m.device, inputs=[md, scratch.data], record_tape=False)
-        ybuf = self._ybuf(W)
-
-        def solve_adjoint(md=md, scratch=scratch, W=W):
-            wp.launch(k.solve_adjoint, dim=W, device=m.device,
-                      inputs=[md, scratch.data, scratch.dqd.grad, scratch.rhs.grad, scratch.hdiag.grad,
-                              scratch.hoff.grad, ybuf])
-
-        tape.record_func(backward=solve_adjoint, arrays=[scratch.dqd, scratch.rhs, scratch.hdiag, scratch.hoff])
-        wp.launch(k.integrate, dim=W, device=m.device, inputs=[md, state_in.q, state_in.qd, scratch.data],
-                  outputs=[state_out.q, state_out.qd])
+        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays))
+        rec = scratch._taped
+        if rec is None or rec.key != key:
+            rec = scratch._taped = _TapedStep(self, key, state_in, state_out, control, scratch, dt)
+        rec.forward()
+        # what tape.record_func(rec.backward, arrays) does, without checking the arrays every substep
+        tape.launches.append(rec.backward)
+        tape.gradients.update(rec.gradients)
         return scratch
 
     def _ybuf(self, W: int):

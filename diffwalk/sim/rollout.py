@@ -1,7 +1,10 @@
 """Rollouts: control steps of several substeps, differentiable on a ``wp.Tape``.
 
 A differentiable rollout keeps one State and one Scratch per substep, so the tape never sees
-an array overwritten; the non-differentiable path (``Simulator.simulate``) reuses two.
+an array overwritten; the non-differentiable path (``Simulator.simulate``) reuses two. Run
+again (on a new tape, or after ``tape.reset()``), a differentiable rollout replays the
+launches each substep recorded the first time (see ``Simulator.step``): make it once and
+reuse it.
 """
 
 from __future__ import annotations

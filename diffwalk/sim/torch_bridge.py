@@ -4,7 +4,9 @@ observations.
 
 ``TorchSim(model, substeps, dt).step(q, qd, target, strength)`` returns the state after one
 control step (``substeps`` substeps of ``dt / substeps``). Its backward replays the Warp tape
-recorded in the forward pass. Tensors live on the CPU (or the model's CUDA device), with the
+recorded in the forward pass; the States and Scratch sets of a step come from a pool and go
+back to it after the backward pass, so their recorded launches are replayed (see
+``Simulator.step``). Tensors live on the CPU (or the model's CUDA device), with the
 model's dtype; batch dimension = worlds.
 """
 
@@ -17,14 +19,23 @@ import warp as wp
 from .model import Control, Model, Scratch, Simulator, State, Tape
 
 
+class _StepBuffers:
+    """States, control and scratch of one control step (with gradients: one State and Scratch
+    per substep), reused after the step's backward pass."""
+
+    def __init__(self, model: Model, W: int, substeps: int, rg: bool):
+        self.states = [model.state(W, requires_grad=rg) for _ in range(substeps + 1 if rg else 2)]
+        self.control = model.control(W, requires_grad=rg)
+        self.scratch = [Scratch(model, W, True) for _ in range(substeps)] if rg else []
+
+
 class _ControlStep(torch.autograd.Function):
     @staticmethod
     def forward(ctx, q, qd, target, strength, tau, sim: "TorchSim"):
-        m = sim.model
         W = q.shape[0]
         rg = any(ctx.needs_input_grad[:5])
-        states = [m.state(W, requires_grad=rg) for _ in range(sim.substeps + 1)]
-        control = m.control(W, requires_grad=rg)
+        bufs = sim._take(W, rg)
+        states, control = bufs.states, bufs.control
         wp.copy(states[0].q, wp.from_torch(q.detach().contiguous()))
         wp.copy(states[0].qd, wp.from_torch(qd.detach().contiguous()))
         wp.copy(control.target, wp.from_torch(target.detach().contiguous()))
@@ -35,22 +46,27 @@ class _ControlStep(torch.autograd.Function):
             tape = Tape()
             with tape:
                 for s in range(sim.substeps):
-                    sim.sim.step(states[s], states[s + 1], control, h, Scratch(m, W, True))
+                    sim.sim.step(states[s], states[s + 1], control, h, bufs.scratch[s])
             ctx.tape = tape
-            ctx.states = states
-            ctx.control = control
+            ctx.bufs = bufs
+            ctx.sim = sim
         else:
             sim.sim.simulate(states[0], states[-1], control, h, sim.substeps)
-        return wp.to_torch(states[-1].q).clone(), wp.to_torch(states[-1].qd).clone()
+        out = wp.to_torch(states[-1].q).clone(), wp.to_torch(states[-1].qd).clone()
+        if not rg:
+            sim._give_back(bufs)
+        return out
 
     @staticmethod
     def backward(ctx, gq, gqd):
-        s0, s1, c = ctx.states[0], ctx.states[-1], ctx.control
+        bufs = ctx.bufs
+        s0, s1, c = bufs.states[0], bufs.states[-1], bufs.control
         ctx.tape.backward(grads={s1.q: wp.from_torch(gq.contiguous()), s1.qd: wp.from_torch(gqd.contiguous())})
         out = (wp.to_torch(s0.q.grad).clone(), wp.to_torch(s0.qd.grad).clone(), wp.to_torch(c.target.grad).clone(),
                wp.to_torch(c.strength.grad).clone(), wp.to_torch(c.tau.grad).clone(), None)
-        ctx.tape.reset()
-        del ctx.tape, ctx.states, ctx.control
+        ctx.tape.reset()  # zeroes every gradient of the buffers: they can be reused
+        ctx.sim._give_back(bufs)
+        del ctx.tape, ctx.bufs
         return out
 
 
@@ -63,6 +79,14 @@ class TorchSim:
         self.substeps = substeps
         self.dt = dt
         self.torch_dtype = torch.float64 if model.dtype_name == "float64" else torch.float32
+        self._pool: dict[tuple[int, bool], list[_StepBuffers]] = {}
+
+    def _take(self, W: int, rg: bool) -> _StepBuffers:
+        free = self._pool.get((W, rg))
+        return free.pop() if free else _StepBuffers(self.model, W, self.substeps, rg)
+
+    def _give_back(self, bufs: _StepBuffers) -> None:
+        self._pool.setdefault((bufs.control.world_count, bool(bufs.scratch)), []).append(bufs)
 
     def step(self, q: torch.Tensor, qd: torch.Tensor, target: torch.Tensor, strength: torch.Tensor,
              tau: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:

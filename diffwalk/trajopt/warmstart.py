@@ -11,8 +11,9 @@ over the sole points of the feet the clip labels in contact (least squares), so 
 close to dynamically consistent.
 
 ``guess_standing``: the standing pose at the height where the soles carry the weight, moving
-forward at the average speed; zero velocities otherwise, torques from inverse dynamics with
-the weight on both feet.
+forward at the average speed; zero velocities otherwise, torques and ground forces from
+inverse dynamics with the weight on the leading foot (both feet during a first double support):
+see :meth:`Guesser.walking_stance`.
 """
 
 from __future__ import annotations
@@ -159,9 +160,28 @@ class Guesser:
         V = np.zeros((nv, S.points))
         V[0] = pr.speed
         A = np.zeros((nv, S.ndyn))
-        stance = np.ones((len(md.contact_feet), S.ndyn), dtype=bool)
-        U, Fc = self._torques(P[:, S.dyn], V[:, S.dyn], A, stance)
+        U, Fc = self._torques(P[:, S.dyn], V[:, S.dyn], A, self.walking_stance(S.tau[S.dyn]))
         return self._clip_bounds(ocp.pack(T, P, V, A, U, Fc[:ocp.blocks["F"].rows]))
+
+    def walking_stance(self, tau: np.ndarray, double_support: float = 0.2) -> np.ndarray:
+        """(nfeet, len(tau)) which feet the standing guess puts the weight on over the half
+        cycle: the leading foot (the one whose touchdown starts it) all along, the other one
+        during the first ``double_support`` of it. The pose stays the symmetric standing pose;
+        this asymmetric load is what breaks the symmetry between the feet, without which the
+        solver may settle on hopping with both feet together (measured: from a standing pose
+        with both feet loaded, a two-footed hop)."""
+        md = self.md
+        stance = np.ones((len(md.contact_feet), len(tau)), dtype=bool)
+        if len(md.contact_feet) != 2:
+            return stance
+        # left is +y at rest (Z up, X forward, Y left)
+        pos, _ = md.contact_points(np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)]),
+                                   np.zeros(md.nv))
+        y = np.array(pos)[:, 1]
+        left = int(np.argmax([y[md.contact_foot == j].mean() for j in range(2)]))
+        lead = 1 - left if self.ocp.problem.warm_start.start == "right_touchdown" else left
+        stance[1 - lead] = np.asarray(tau) < double_support
+        return stance
 
     def _sole_height(self) -> float:
         """height of the lowest sole point above the ground at the rest pose [m]"""
