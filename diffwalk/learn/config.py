@@ -157,8 +157,10 @@ class GradientConfig(ConfigBase):
     """Trajectory gradients through the simulator with demonstration replay (DiffMimic-style,
     short windows as in SHAC without a critic)."""
 
-    worlds: int = 64
-    """worlds per gradient window (64 x 4 decisions: 256 environment steps per update)"""
+    worlds: int = 32
+    """worlds per gradient window (32 x 4 decisions: 128 environment steps per update; measured
+    on mocap/walk.bvh: 64 worlds reach the same pose error with fewer updates per second but
+    need 1.5x the environment steps to first walk 10 s without falling)"""
     horizon: int = 4
     """decisions per gradient window (each window continues the worlds' previous state)"""
     lr: float = 1e-3
