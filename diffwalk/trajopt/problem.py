@@ -143,15 +143,8 @@ class WarmStart:
     start: str = "left_touchdown"
     """where in the clip the half cycle starts: left_touchdown | right_touchdown | a phase in
     [0, 1) of the clip's cycle"""
-    standing_tracking: float = 30.0
-    """from a standing start with a tracking cost: a first solve (with the first homotopy
-    stage's contact) whose tracking weight is this many times cost.tracking, which pulls the
-    symmetric standing guess to the clip's walking pattern before the problem itself is solved
-    (1: no such solve). Without it the solver settles on a two-footed hop or shuffling steps."""
 
     def check(self, err):
-        if not self.standing_tracking >= 1.0:
-            err("warm_start.standing_tracking", f"must be >= 1, got {self.standing_tracking}")
         if self.source not in WARM_STARTS:
             err("warm_start.source", f"must be one of {', '.join(WARM_STARTS)}, got {self.source!r}")
         if self.source == "clip" and not self.clip:

@@ -72,22 +72,16 @@ def solve_problem(prob, log=None, setup_result=None):
     art, model, mirror, motion, start, notes = setup_result or setup(prob, log)
     if prob.warm_start.source == "clip" and motion is None:
         prob = prob.replace(**{"warm_start.source": "standing"})
-    stages = [(prob, st) for st in prob.solver.homotopy] + [(prob, None)]
-    boost = prob.warm_start.standing_tracking
-    if prob.warm_start.source == "standing" and prob.cost.tracking > 0 and motion is not None and boost > 1:
-        # pull the symmetric standing guess towards the clip's gait first (see WarmStart)
-        stages.insert(0, (prob.replace(**{"cost.tracking": prob.cost.tracking * boost}), stages[0][1]))
+    stages = list(prob.solver.homotopy) + [None]
     x = lam_g = lam_x = None
     reports = []
     how = None
-    for k, (pr_k, st) in enumerate(stages):
+    for k, st in enumerate(stages):
         md = model if st is None else GaitModel(art, dataclasses.replace(model.options, **st))
-        ocp = GaitOCP(pr_k, md, mirror, motion, start)
+        ocp = GaitOCP(prob, md, mirror, motion, start)
         if st is not None and prob.solver.homotopy_tol:
             ocp.extra_ipopt = {"tol": prob.solver.homotopy_tol}  # a smoothed stage only starts the next
         name = "simulator contact" if st is None else f"smoothed contact {st}"
-        if pr_k is not prob:
-            name += f", tracking weight x{boost:g}"
         if k == 0:
             log(f"collocation problem ({prob.mesh.method}, {prob.mesh.intervals} intervals): {ocp.nz} variables, "
                 f"{ocp.ng} constraints, built in {ocp.t_build:.1f} s")
@@ -102,9 +96,8 @@ def solve_problem(prob, log=None, setup_result=None):
         x, lam_g, lam_x = ocp.to_x(sol.z), sol.lam_g, sol.lam_x
     r = sol.report
     if len(reports) > 1:
-        r["stages"] = [{"contact": (st or "simulator"), "tracking": pr_k.cost.tracking, "status": rr["status"],
-                        "iterations": rr["iterations"], "seconds": rr["seconds"], "cpu_seconds": rr["cpu_seconds"]}
-                       for (pr_k, st), rr in zip(stages, reports)]
+        r["stages"] = [{"contact": (st or "simulator"), "status": rr["status"], "iterations": rr["iterations"],
+                        "seconds": rr["seconds"], "cpu_seconds": rr["cpu_seconds"]} for st, rr in zip(stages, reports)]
         r["iterations"] = int(sum(rr["iterations"] for rr in reports))
         r["cpu_seconds"] = round(sum(rr["cpu_seconds"] for rr in reports), 3)
         fe = sum(rr["function_evaluation_share"] * rr["seconds"] for rr in reports)

@@ -167,9 +167,10 @@ class Guesser:
         """(nfeet, len(tau)) which feet the standing guess puts the weight on over the half
         cycle: the leading foot (the one whose touchdown starts it) all along, the other one
         during the first ``double_support`` of it. The pose stays the symmetric standing pose;
-        this asymmetric load is what breaks the symmetry between the feet, without which the
-        solver may settle on hopping with both feet together (measured: from a standing pose
-        with both feet loaded, a two-footed hop)."""
+        this asymmetric load breaks the symmetry between the feet. Measured on
+        problems/gait_walk.yaml (25 intervals): with both feet loaded IPOPT converged to a
+        two-footed hop; with this load, to steps with an extra short tap of each foot (695
+        iterations). Neither is the clip's walk: a standing start does not reach it yet."""
         md = self.md
         stance = np.ones((len(md.contact_feet), len(tau)), dtype=bool)
         if len(md.contact_feet) != 2:
