@@ -48,6 +48,7 @@ def test_defaults_and_replace(tmp_path):
     ("limits: {root_height: [1.0]}\n", ["limits.root_height", "2 numbers"]),
     ("speed: [1\n", ["p.yaml", "line 2", "YAML"]),
     ("- 1\n- 2\n", ["must be a mapping"]),
+    ("solver: {ipopt: 3}\n", ["solver.ipopt", "dict"]),
 ])
 def test_bad_files_name_file_and_key(tmp_path, text, words):
     with pytest.raises(ProblemError) as e:
@@ -121,3 +122,15 @@ def test_mirror_map_of_the_walker():
     assert names[m.perm[d2]].startswith("thigh_r:")
     S = np.diag([1.0, -1.0, 1.0])
     assert m.sign_p[d2] == pytest.approx(np.dot(-S @ art.dof_axis[d2], art.dof_axis[m.perm[d2]]))
+
+
+def test_extra_ipopt_options_reach_the_solver():
+    prob = load_problem(Path(__file__).resolve().parents[1] / "problems" / "gait_walk.yaml")
+    assert prob.solver.ipopt == {}
+    prob = prob.replace(**{"solver.ipopt": {"perturb_dec_fact": 0.5}})
+    from diffwalk.trajopt.gait import GaitOCP
+
+    ocp = GaitOCP.__new__(GaitOCP)  # solver_options reads only these
+    ocp.problem, ocp.extra_ipopt, ocp._jac_fn, ocp._hess_fn = prob, {"tol": 1e-3}, None, None
+    o = ocp.solver_options("exact")
+    assert o["ipopt.perturb_dec_fact"] == 0.5 and o["ipopt.tol"] == 1e-3

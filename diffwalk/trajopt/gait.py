@@ -499,7 +499,7 @@ class GaitOCP:
             o["hess_lag"] = self._hess_fn
         else:
             o["ipopt.limited_memory_max_history"] = 20
-        o.update({f"ipopt.{k}": v for k, v in self.extra_ipopt.items()})
+        o.update({f"ipopt.{k}": v for k, v in {**s.ipopt, **self.extra_ipopt}.items()})
         return o
 
     def solve(self, x0: np.ndarray, log=None, lam_g0=None, lam_x0=None, plan=None) -> GaitSolution:

@@ -104,6 +104,9 @@ class Solver:
     """barrier parameter the exact phase starts from after the L-BFGS phase"""
     threads: int = 1
     """threads evaluating the trajectory points (CasADi map); the machine's other users count"""
+    ipopt: dict = field(default_factory=dict)
+    """further IPOPT options, passed as they are (e.g. {perturb_dec_fact: 0.9}); IPOPT rejects
+    unknown ones"""
 
     def check(self, err):
         if self.hessian not in HESSIANS:
@@ -327,6 +330,8 @@ def _type_ok(value, tp) -> bool:
         return isinstance(value, str)
     if tp is bool:
         return isinstance(value, bool)
+    if tp is dict:
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
     if tp is tuple:
         return isinstance(value, (list, tuple))
     if origin is tuple:
