@@ -45,3 +45,16 @@ def test_bench_sim_text_and_bad_input(capsys):
     assert "forward (simulate) / MuJoCo" in out and "forward+backward / forward" in out
     assert main(["bench", "sim", "--worlds", "0"]) == 2
     assert "--worlds" in capsys.readouterr().err
+
+
+def test_bench_reference_bad_input_exit_2(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "bench" / "bench_reference.py"
+    r = subprocess.run([sys.executable, str(script), "--reference", str(tmp_path / "none.npz"), "--clip",
+                        str(tmp_path / "none.bvh"), "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "none.npz: no such file" in r.stderr
+    assert not (tmp_path / "out").exists()
