@@ -6,10 +6,11 @@
 # ground contact of the simulator), so the optimised torques replay in Warp.
 # Schema: diffwalk/trajopt/problem.py (unknown keys are errors).
 #
-# Measured on the 2 shared CPU cores of the development machine (python -m diffwalk.trajopt.bench):
-# from the clip, 202 IPOPT iterations, 90 s CPU (88-190 s wall, with the machine's other
-# load), success, largest constraint violation 6e-10, foot-switch period 0.629 s (clip
-# 0.627 s), Warp replay within 7 mm of the optimised body positions over one cycle.
+# Measured on the 2-core development machine, otherwise idle (diffwalk trajopt this file):
+# from the clip, IPOPT success after 160 iterations in 49.9 s (55 s for the whole command),
+# largest constraint violation 5.0e-8, foot-switch period 0.628 s (clip 0.627 s), Warp replay
+# within 3.8 mm of the optimised body positions over one cycle. With one thread
+# (threads: 1, OMP_NUM_THREADS=1): 179 iterations, 69.9 s.
 character: walker
 speed: 1.2                 # average forward speed [m/s]
 half_period: [0.45, 0.9]   # foot-switch period [s]: free within these bounds
@@ -24,6 +25,8 @@ solver:
   homotopy:                # first with a smoothed contact, then the simulator's
     - {contact_width: 0.002, friction_velocity: 0.02}
   tol: 1.0e-6
+  warm_mu_init: 1.0e-6     # barrier parameter of the warm-started solves (measured: 179 iterations, 1e-4: 202, 1e-8: 254)
+  threads: 2               # the trajectory points are evaluated on both cores (MUMPS' BLAS uses them too)
   constr_viol_tol: 1.0e-10
 warm_start:
   source: clip             # clip | standing
