@@ -43,10 +43,9 @@ def main(argv=None) -> int:
         if not Path(f).is_file():
             print(f"error: {f}: no such file", file=sys.stderr)
             return 2
-    import numpy as np
+    from diffwalk.motion.reference import Reference
 
-    with np.load(a.reference, allow_pickle=False) as z:
-        character = a.character or (str(z["character"]) if "character" in z.files else "walker")
+    character = a.character or Reference.load(a.reference).character
     out = Path(a.out)
     if out.exists() and any(out.iterdir()) and not a.overwrite:
         print(f"error: {out}: directory exists and is not empty (use --overwrite)", file=sys.stderr)

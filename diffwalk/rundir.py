@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
+
+import numpy as np
 
 from .errors import UsageError
 
@@ -31,3 +34,19 @@ def write_json(path: str | os.PathLike, obj) -> Path:
     tmp.write_text(json.dumps(obj, indent=1) + "\n")
     os.replace(tmp, path)
     return path
+
+
+def jsonable(x):
+    """``x`` with numpy scalars and arrays as Python values, tuples as lists, dict keys as
+    strings and non-finite floats as None (valid JSON)"""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

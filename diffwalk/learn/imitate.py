@@ -50,7 +50,7 @@ import numpy as np
 import torch
 
 from ..errors import UsageError
-from ..rundir import make_run_dir, write_json
+from ..rundir import jsonable, make_run_dir, write_json
 from .config import ConfigError, ImitateConfig, quick_config, save_config
 
 ENV_STEP = "one policy decision of one world: 5 physics steps at 75 Hz (1/15 s simulated), 40 substeps"
@@ -431,24 +431,10 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
     learning_curves(histories, out / "learning_curve.png",
                     title=f"{art.name} imitating {Path(cfg.clip).name}: pose error (env step = one decision of one world)")
     _write_history(out, histories)
-    write_json(out / "metrics.json", _jsonable(summary))
+    write_json(out / "metrics.json", jsonable(summary))
     print(f"{out}: pose error {summary['eval/pose_error_m']:.4f} m, DeepMimic reward "
           f"{summary['eval/deepmimic_reward']:.3f}, {summary['eval/seconds_without_fall']:.1f} s of "
           f"{summary['eval/seconds']:.0f} s without falling, {summary['time/env_steps']} env steps, "
           f"{summary['time/wall_seconds'] / 60:.1f} min ({primary})")
     if "comparison" in summary:
         print(f"steps to 0.15 m: {summary['comparison']['steps_to_0.15m']}")
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x

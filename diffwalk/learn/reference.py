@@ -21,5 +21,4 @@ def load_reference(clip_path, art: Articulation) -> tuple[Reference, str]:
         if ref.character != art.name:
             raise MotionError(f"{path}: reference of character {ref.character!r}, not {art.name!r}")
         return ref, "file"
-    out = retarget(read(path), art)
-    return getattr(out, "reference", out), "diffwalk.motion.retarget"
+    return retarget(read(path), art).reference, "diffwalk.motion.retarget"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..rundir import write_json
+from ..rundir import jsonable, write_json
 
 
 def load_art(prob):
@@ -149,7 +149,7 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
     files = []
     _save_npz(out / "solution.npz", x=ocp.to_x(sol.z), z=sol.z, lam_g=sol.lam_g, lam_x=sol.lam_x, T=sol.T)
     files.append("solution.npz")
-    ref = gait_reference(traj, source=str(prob.source), info=_jsonable({"trajopt": r, "gait": gait}))
+    ref = gait_reference(traj, source=str(prob.source), info=jsonable({"trajopt": r, "gait": gait}))
     ref.save(out / "reference.npz")
     files.append("reference.npz")
     t, fps = sample_times(traj, cycles=2)
@@ -168,7 +168,7 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
     files += ["joint_angles.png", "ground_forces.png", "contacts.png", "report.json"]
     report["files"] = files
     report["total_seconds"] = round(time.perf_counter() - t_all, 2)
-    write_json(out / "report.json", _jsonable(report))
+    write_json(out / "report.json", jsonable(report))
     return {"report": report, "solution": sol, "trajectory": traj, "ocp": ocp}
 
 
@@ -180,17 +180,3 @@ def _save_npz(path: Path, **arrays) -> Path:
     np.savez_compressed(tmp, **arrays)
     os.replace(tmp, path)
     return path
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x

@@ -18,40 +18,17 @@ see :meth:`Guesser.walking_stance`.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 
 from ..character.articulation import Articulation
-from ..motion.errors import MotionError
-from ..motion.reference import Reference
+from ..learn.reference import load_reference
 from .cyclic import CyclicMotion
 from .gaitmodel import GaitModel, p_to_q
 
 
-def retarget_reference(path: str | Path, art: Articulation) -> tuple[Reference, str]:
-    """the clip at ``path`` as a Reference of ``art`` and the name of what made it"""
-    path = Path(path)
-    if path.suffix.lower() == ".npz":
-        ref = Reference.load(path)
-        if ref.character != art.name:
-            raise MotionError(f"{path}: a reference of character {ref.character!r}, not {art.name!r}")
-        return ref, "file"
-    from ..motion import read
-
-    clip = read(path)
-    try:
-        from ..motion.retarget import retarget
-    except ImportError:  # the retargeter is not in this build
-        raise MotionError(f"{path}: diffwalk.motion.retarget is not available to retarget the clip") from None
-    res = retarget(clip, art)
-    ref = getattr(res, "reference", res)
-    return ref, "diffwalk.motion.retarget"
-
-
 def clip_motion(path, art: Articulation) -> tuple[CyclicMotion, str]:
-    ref, how = retarget_reference(path, art)
+    ref, how = load_reference(path, art)
     return CyclicMotion(ref), how
 
 
@@ -175,21 +152,22 @@ class Guesser:
         stance = np.ones((len(md.contact_feet), len(tau)), dtype=bool)
         if len(md.contact_feet) != 2:
             return stance
-        # left is +y at rest (Z up, X forward, Y left)
-        pos, _ = md.contact_points(np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)]),
-                                   np.zeros(md.nv))
-        y = np.array(pos)[:, 1]
+        y = self._rest_contact_points()[:, 1]  # left is +y (Z up, X forward, Y left)
         left = int(np.argmax([y[md.contact_foot == j].mean() for j in range(2)]))
         lead = 1 - left if self.ocp.problem.warm_start.start == "right_touchdown" else left
         stance[1 - lead] = np.asarray(tau) < double_support
         return stance
 
-    def _sole_height(self) -> float:
-        """height of the lowest sole point above the ground at the rest pose [m]"""
+    def _rest_contact_points(self) -> np.ndarray:
+        """(nc, 3) the modelled sole points at the rest pose, root level [m]"""
         md = self.md
         pos, _ = md.contact_points(np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)]),
                                    np.zeros(md.nv))
-        return float(np.array(pos)[:, 2].min())
+        return np.array(pos)
+
+    def _sole_height(self) -> float:
+        """height of the lowest sole point above the ground at the rest pose [m]"""
+        return float(self._rest_contact_points()[:, 2].min())
 
     def static_depth(self, feet: int) -> float:
         """penetration at which ``feet`` flat soles carry the character's weight [m]"""
