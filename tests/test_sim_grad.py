@@ -106,6 +106,15 @@ def test_gradcheck_cli_json(capsys):
     assert rc == 0 and out["passed"] is True
     for c in out["cases"]:
         assert set(c) >= {"name", "horizon", "cosine", "max_rel_err", "grad_norm", "nan_count"}
+    assert out["device"] == "cpu"
+
+
+def test_gradcheck_cli_unknown_device(capsys):
+    from diffwalk.cli import main
+
+    rc = main(["gradcheck", "--device", "cuda:97", "--horizons", "1", "--stress-rollouts", "0"])
+    assert rc == 2
+    assert "cuda:97" in capsys.readouterr().err
 
 
 def _taped_grads(sim, ro, tape_cls):

@@ -362,19 +362,27 @@ def add_arguments(parser) -> None:
     parser.add_argument("--stress-rollouts", type=int, default=1000,
                         help="random float32 rollouts checked for NaN/Inf (0: skip)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu",
+                        help="Warp device the simulator runs on (cpu, cuda:0); finite differences run there too")
 
 
 def run(args) -> int:
     wp.config.log_level = wp.LOG_WARNING
     t0 = time.perf_counter()
-    results = default_cases(tuple(args.horizons), args.directions, args.seed)
-    if args.stress_rollouts > 0:
-        results.append(stress(rollouts=args.stress_rollouts, steps=max(args.horizons), seed=args.seed))
+    try:
+        device = wp.get_device(args.device)
+    except Exception as e:  # noqa: BLE001 - Warp raises RuntimeError/ValueError for unknown devices
+        print(f"diffwalk gradcheck: unknown device {args.device!r}: {e}", file=sys.stderr)
+        return 2
+    with wp.ScopedDevice(device):
+        results = default_cases(tuple(args.horizons), args.directions, args.seed)
+        if args.stress_rollouts > 0:
+            results.append(stress(rollouts=args.stress_rollouts, steps=max(args.horizons), seed=args.seed))
     passed = all(r.passed for r in results)
     if args.format == "json":
         out = {"cases": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v)
                           for k, v in asdict(r).items()} for r in results],
-               "passed": passed, "seconds": round(time.perf_counter() - t0, 2)}
+               "passed": passed, "device": str(device), "seconds": round(time.perf_counter() - t0, 2)}
         print(json.dumps(out, indent=1))
     else:
         print(f"{'case':48s} {'horizon':>7s} {'cosine':>12s} {'max_rel_err':>11s} {'grad_norm':>10s} {'nan':>4s}")
