@@ -7,6 +7,8 @@ Usage:
   diffwalk gradcheck [--format json]                    simulator gradients vs finite differences
   diffwalk bench sim [--format json] [--device cpu]     simulator speed beside MuJoCo
   diffwalk character NAME_OR_FILE [--mjcf OUT.xml]      summary of a character, MJCF export
+  diffwalk imitate CLIP [--character walker] [--out DIR] train a controller that performs the clip
+  diffwalk trajopt PROBLEM.yaml [--out DIR]             optimise a periodic gait (CasADi, IPOPT)
 
 Run `diffwalk COMMAND --help` for a command's options. Bad input exits with status 2 and a
 one-line message naming the file and what was expected.
@@ -51,23 +53,29 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="diffwalk", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # only the chosen command's module is imported (its dependencies are needed, not every
+    # command's: `diffwalk gradcheck` runs where the retargeter's nlopt is missing)
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     modules = {}
     for name, (modname, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_)
+        if name != chosen:
+            continue
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as e:
             if e.name and e.name.startswith("diffwalk"):
-                continue  # command not available in this build
-            raise
+                print(f"diffwalk: command {name!r} is not available in this build", file=sys.stderr)
+            else:
+                print(f"diffwalk {name}: needs the Python package {e.name!r}, which is not installed "
+                      f"(pip install -e . installs every dependency)", file=sys.stderr)
+            return 2
         mod.add_arguments(p)
         modules[name] = mod
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
-        return 2
-    if args.command not in modules:
-        print(f"diffwalk: command {args.command!r} is not available", file=sys.stderr)
         return 2
     try:
         rc = modules[args.command].run(args)

@@ -28,6 +28,14 @@ def test_shipped_problem_loads():
     assert p.warm_start.source == "clip" and p.clip_path().resolve() == (ROOT / "mocap" / "walk.bvh").resolve()
 
 
+def test_shipped_standing_problem_loads():
+    p = load_problem(ROOT / "problems" / "gait_walk_standing.yaml")
+    base = load_problem(ROOT / "problems" / "gait_walk.yaml")
+    assert p.warm_start.source == "standing" and p.clip_path().resolve() == base.clip_path().resolve()
+    assert p.limits.swing_clearance > 0 and p.limits.stance_height is not None
+    assert p.mesh == base.mesh and p.cost == base.cost and p.solver == base.solver
+
+
 def test_defaults_and_replace(tmp_path):
     p = load_problem(write(tmp_path, "speed: 0.5\nhalf_period: 0.6\n"))
     assert p.speed == 0.5 and p.half_period == 0.6 and p.mesh == GaitProblem().mesh
@@ -49,6 +57,10 @@ def test_defaults_and_replace(tmp_path):
     ("speed: [1\n", ["p.yaml", "line 2", "YAML"]),
     ("- 1\n- 2\n", ["must be a mapping"]),
     ("solver: {ipopt: 3}\n", ["solver.ipopt", "dict"]),
+    ("limits: {swing_window: [0.7, 0.2]}\n", ["limits.swing_window", "tau0 < tau1"]),
+    ("limits: {stance_window: [0.0, 1.5]}\n", ["limits.stance_window", "<= 1"]),
+    ("limits: {swing_clearance: -0.01}\n", ["limits.swing_clearance", ">= 0"]),
+    ("limits: {stance_height: high}\n", ["limits.stance_height", "a number or null"]),
 ])
 def test_bad_files_name_file_and_key(tmp_path, text, words):
     with pytest.raises(ProblemError) as e:

@@ -151,3 +151,70 @@ def test_full_walk_problem(tmp_path):
     assert rep["replay"]["max_body_drift_m"] <= 0.05
     for f in rep["files"]:
         assert (tmp_path / f).exists()
+
+
+@pytest.mark.slow
+def test_walk_from_standing(tmp_path):
+    """problems/gait_walk_standing.yaml end to end: success, violation, one touchdown per foot
+    and cycle (no extra taps) with a foot-switch period within 10% of the clip's, and a replay
+    that stays near the optimised motion (measured 5.7 cm; bound 8 cm) (minutes on 2 cores)"""
+    from diffwalk.trajopt.runner import run_problem
+
+    prob = load_problem(ROOT / "problems" / "gait_walk_standing.yaml")
+    rep = run_problem(prob, tmp_path)["report"]
+    assert rep["solve"]["success"] and rep["solve"]["warm_start"] == "standing", rep["solve"]["status"]
+    assert rep["solve"]["max_constraint_violation"] <= 1e-6
+    ct = rep["gait"]["contact_timing"]
+    assert ct["raw_contact_changes"] == 4 and all(len(v) == 1 for v in ct["touchdowns_s"].values()), ct
+    assert abs(rep["gait"]["foot_switch_period_vs_clip"]) <= 0.10
+    assert rep["replay"]["max_body_drift_m"] <= 0.08
+
+
+@pytest.mark.parametrize("start", ["left_touchdown", "right_touchdown"])
+def test_contact_timing_constraints(start):
+    """limits.swing_clearance / stance_height: one row per swing-foot sole point and dynamics
+    point inside swing_window, one per stance-foot sole point and dynamics point inside
+    stance_window; their values are the sole heights that the model's contact kinematics give;
+    the swing foot is the one that does not lead the half cycle; the standing guess unloads it
+    inside the swing window."""
+    art, md, mm = walker_model()
+    prob = GaitProblem(source="test-timing", speed=1.0, half_period=0.5).replace(**{
+        "mesh.intervals": 4, "limits.swing_clearance": 0.03, "limits.swing_window": (0.2, 0.6),
+        "limits.stance_height": 0.01, "limits.stance_window": (0.0, 0.8), "warm_start.start": start})
+    ocp = GaitOCP(prob, md, mm)
+    S = ocp.scheme
+    left = md.contact_feet.index("foot_l")
+    assert ocp.leading_foot() == (left if start == "left_touchdown" else 1 - left)
+    swing_pts = np.nonzero(md.contact_foot == ocp.swing_foot())[0]
+    stance_pts = np.nonzero(md.contact_foot == ocp.leading_foot())[0]
+    in_swing = [i for i in S.dyn if 0.2 <= S.tau[i] <= 0.6]
+    in_stance = [i for i in S.dyn if 0.0 <= S.tau[i] <= 0.8]
+    sw, st = ocp.g_names == "swing", ocp.g_names == "stance"
+    assert sw.sum() == len(swing_pts) * len(in_swing) and st.sum() == len(stance_pts) * len(in_stance)
+    assert np.allclose(ocp.lbg[sw] * ocp.g_scale[sw], 0.03) and np.all(np.isinf(ocp.ubg[sw]))
+    assert np.allclose(ocp.ubg[st] * ocp.g_scale[st], 0.01) and np.all(np.isinf(ocp.lbg[st]))
+    # values at a guess: the sole heights
+    x0, how = initial_guess(ocp, prob, None, 0.0)
+    assert how == "standing"
+    rng = np.random.default_rng(1)
+    T, P, V, A, U, F = ocp.unpack(x0)
+    P = P + rng.normal(scale=0.05, size=P.shape) * (np.arange(md.nv) >= 6)[:, None]
+    x = ocp.pack(T, P, V, A, U, F)
+    g = np.array(ocp.g_fn(ocp.to_z(x))).ravel() * ocp.g_scale
+    P = ocp.unpack(ocp.to_x(ocp.to_z(x)))[1]
+    r = md.dyn.cp_radius[md.contact_index]
+
+    def heights(i):
+        return np.array(md.contact_points(P[:, i], np.zeros(md.nv))[0])[:, 2] - r
+
+    want_sw = np.concatenate([heights(i)[swing_pts] for i in in_swing])
+    want_st = np.concatenate([heights(i)[stance_pts] for i in in_stance])
+    assert np.allclose(g[sw], want_sw, atol=1e-9) and np.allclose(g[st], want_st, atol=1e-9)
+    assert np.ptp(want_sw) > 1e-3  # the perturbation moved the feet: the comparison is not vacuous
+    # the guess loads the swing foot only outside its window
+    from diffwalk.trajopt.warmstart import Guesser
+
+    stance = Guesser(ocp).walking_stance(S.tau)
+    win = (S.tau >= 0.2) & (S.tau <= 0.6)
+    assert stance[ocp.leading_foot()].all() and not stance[ocp.swing_foot()][win].any()
+    assert stance[ocp.swing_foot()][~win].all()

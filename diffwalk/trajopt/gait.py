@@ -271,6 +271,13 @@ class GaitOCP:
         sel = self._clearance_rows()
         if len(sel):
             part("clearance", md.clearance(p)[[int(i) for i in sel]])
+        lim = self.problem.limits
+        for name, on, foot in (("swing", lim.swing_clearance > 0, self.swing_foot),
+                               ("stance", lim.stance_height is not None, self.leading_foot)):
+            if on:
+                pts = np.nonzero(md.contact_foot == foot())[0]
+                r = ca.DM(md.dyn.cp_radius[md.contact_index[pts]])
+                part(name, md.contact_points(p, ca.DM.zeros(nv))[0][[int(i) for i in pts], 2] - r)
         self.q_rows = rows
         Q = ca.vertcat(*parts)
         xT = ca.vertcat(xs, T)
@@ -315,6 +322,12 @@ class GaitOCP:
         if c1 > c0:
             lo = max(pr.limits.clearance, md.cutoff)
             add("clearance", Q[c0:c1, :], 0.1, lo, np.inf)
+        lim = pr.limits
+        for name, (t0, t1), lo, hi in (("swing", lim.swing_window, lim.swing_clearance, np.inf),
+                                       ("stance", lim.stance_window, -np.inf, lim.stance_height)):
+            cols = [j for j, i in enumerate(S.dyn) if t0 <= S.tau[i] <= t1]
+            if name in r and cols:
+                add(name, Q[r[name][0]:r[name][1], cols], 0.1, lo, hi)
         return g, lbg, ubg, gscale, gname
 
     def _build(self):
@@ -452,6 +465,22 @@ class GaitOCP:
         for k, t in terms.items():
             J = J + getattr(c, k) * t
         return J, terms
+
+    def leading_foot(self) -> int:
+        """index into ``model.contact_feet`` of the foot that leads the half cycle (carries the
+        weight through it): the right one for ``warm_start.start: right_touchdown``, else the
+        left one (left is +y: Z up, X forward, Y left)"""
+        md = self.model
+        if len(md.contact_feet) != 2:
+            raise ValueError(f"{md.articulation.name}: a gait needs two feet, got {list(md.contact_feet)}")
+        p0 = np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)])
+        y = np.array(md.contact_points(p0, np.zeros(md.nv))[0])[:, 1]
+        left = int(np.argmax([y[md.contact_foot == j].mean() for j in range(2)]))
+        return 1 - left if self.problem.warm_start.start == "right_touchdown" else left
+
+    def swing_foot(self) -> int:
+        """the other foot: the one that swings through the half cycle"""
+        return 1 - self.leading_foot()
 
     def _clearance_rows(self) -> np.ndarray:
         """clearance points worth constraining: not on a contact body, within 0.35 m of the

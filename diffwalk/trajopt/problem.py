@@ -183,6 +183,19 @@ class Limits:
     """|yaw|, |pitch|, |roll| of the root bound [deg]"""
     hinge_speed: float = 25.0
     """|hinge rate| bound [rad/s]"""
+    swing_clearance: float = 0.0
+    """height [m] that every sole point of the swing foot keeps above the ground during
+    ``swing_window`` (0: off). The swing foot is the one that does not lead the half cycle
+    (``warm_start.start``: the right foot for left_touchdown or a phase, the left one for
+    right_touchdown). A contact-timing constraint for guesses that carry no gait (a standing
+    start): without it, IPOPT finds shuffles and short taps as well as steps"""
+    swing_window: tuple[float, float] = (0.15, 0.6)
+    """the part [tau0, tau1] of the half cycle (0..1) where ``swing_clearance`` holds"""
+    stance_height: float | None = None
+    """height [m] that no sole point of the leading foot rises above during ``stance_window``
+    (null: off): the leading foot stays flat on the ground while the other one swings"""
+    stance_window: tuple[float, float] = (0.0, 0.8)
+    """the part [tau0, tau1] of the half cycle (0..1) where ``stance_height`` holds"""
 
     def check(self, err):
         if not self.torque > 0:
@@ -194,6 +207,14 @@ class Limits:
         lo, hi = self.root_height
         if not lo < hi:
             err("limits.root_height", f"must be [low, high] with low < high, got {list(self.root_height)}")
+        if not (math.isfinite(self.swing_clearance) and self.swing_clearance >= 0):
+            err("limits.swing_clearance", f"must be a number >= 0, got {self.swing_clearance}")
+        if self.stance_height is not None and not math.isfinite(self.stance_height):
+            err("limits.stance_height", f"must be a number or null, got {self.stance_height}")
+        for k in ("swing_window", "stance_window"):
+            w = getattr(self, k)
+            if not 0 <= w[0] < w[1] <= 1:
+                err(f"limits.{k}", f"must be [tau0, tau1] with 0 <= tau0 < tau1 <= 1, got {list(w)}")
 
 
 @dataclass(frozen=True)

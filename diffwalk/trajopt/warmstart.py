@@ -142,20 +142,22 @@ class Guesser:
 
     def walking_stance(self, tau: np.ndarray, double_support: float = 0.2) -> np.ndarray:
         """(nfeet, len(tau)) which feet the standing guess puts the weight on over the half
-        cycle: the leading foot (the one whose touchdown starts it) all along, the other one
-        during the first ``double_support`` of it. The pose stays the symmetric standing pose;
-        this asymmetric load breaks the symmetry between the feet. Measured on
-        problems/gait_walk.yaml (25 intervals): with both feet loaded IPOPT converged to a
-        two-footed hop; with this load, to steps with an extra short tap of each foot (695
-        iterations). Neither is the clip's walk: a standing start does not reach it yet."""
-        md = self.md
+        cycle: the leading foot (``GaitOCP.leading_foot``) all along; the swing foot only in
+        the last ``double_support`` of it, or, with ``limits.swing_clearance``, outside the
+        swing window. The pose stays the symmetric standing pose; this asymmetric load breaks
+        the symmetry between the feet (with both feet loaded IPOPT converged to a two-footed
+        hop on problems/gait_walk.yaml)."""
+        md, pr = self.md, self.ocp.problem
         stance = np.ones((len(md.contact_feet), len(tau)), dtype=bool)
         if len(md.contact_feet) != 2:
             return stance
-        y = self._rest_contact_points()[:, 1]  # left is +y (Z up, X forward, Y left)
-        left = int(np.argmax([y[md.contact_foot == j].mean() for j in range(2)]))
-        lead = 1 - left if self.ocp.problem.warm_start.start == "right_touchdown" else left
-        stance[1 - lead] = np.asarray(tau) < double_support
+        swing = self.ocp.swing_foot()
+        tau = np.asarray(tau)
+        if pr.limits.swing_clearance > 0:
+            t0, t1 = pr.limits.swing_window
+            stance[swing] = (tau < t0) | (tau > t1)
+        else:
+            stance[swing] = tau > 1.0 - double_support
         return stance
 
     def _rest_contact_points(self) -> np.ndarray:
