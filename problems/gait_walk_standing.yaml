@@ -10,11 +10,11 @@
 # 0.21 s) or to a two-footed hop.
 #
 # Measured on the 2-core development machine, otherwise idle (diffwalk trajopt this file):
-# IPOPT success after 425 iterations in 170.5 s, largest constraint violation 4.0e-10,
-# foot-switch period 0.626 s (clip 0.627 s); Warp replay within 5.7 cm of the optimised body
-# positions over one cycle (3.3 cm with replay.substeps: 16). With the stance template up to
-# 70 % of the half cycle: 983 iterations, 744 s, 2.0 cm; up to 85 %: 533 iterations, 218 s,
-# 11.8 cm.
+# IPOPT success after 425 iterations in 165.1 s (170.5 s in another run), largest constraint
+# violation 4.0e-10, foot-switch period 0.626 s (clip 0.627 s); Warp replay within 5.7 cm of
+# the optimised body positions over one cycle (3.3 cm with replay.substeps: 16). With the
+# stance template up to 70 % of the half cycle: 983 iterations, 744 s, 2.0 cm; up to 85 %:
+# 533 iterations, 218 s, 11.8 cm.
 character: walker
 speed: 1.2                 # average forward speed [m/s]
 half_period: [0.45, 0.9]   # foot-switch period [s]: free within these bounds

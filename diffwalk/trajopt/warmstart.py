@@ -142,11 +142,12 @@ class Guesser:
 
     def walking_stance(self, tau: np.ndarray, double_support: float = 0.2) -> np.ndarray:
         """(nfeet, len(tau)) which feet the standing guess puts the weight on over the half
-        cycle: the leading foot (``GaitOCP.leading_foot``) all along; the swing foot only in
-        the last ``double_support`` of it, or, with ``limits.swing_clearance``, outside the
+        cycle: the leading foot (``GaitOCP.leading_foot``) all along; the swing foot during
+        the first ``double_support`` of it, or, with ``limits.swing_clearance``, outside the
         swing window. The pose stays the symmetric standing pose; this asymmetric load breaks
         the symmetry between the feet (with both feet loaded IPOPT converged to a two-footed
-        hop on problems/gait_walk.yaml)."""
+        hop on problems/gait_walk.yaml; with this load and no contact-timing limits, to steps
+        with extra short taps)."""
         md, pr = self.md, self.ocp.problem
         stance = np.ones((len(md.contact_feet), len(tau)), dtype=bool)
         if len(md.contact_feet) != 2:
@@ -157,7 +158,7 @@ class Guesser:
             t0, t1 = pr.limits.swing_window
             stance[swing] = (tau < t0) | (tau > t1)
         else:
-            stance[swing] = tau > 1.0 - double_support
+            stance[swing] = tau < double_support
         return stance
 
     def _rest_contact_points(self) -> np.ndarray:
