@@ -170,7 +170,12 @@ def test_both_methods_in_one_run(tmp_path):
     out = tmp_path / "both"
     ppo = ["--set", "ppo.worlds=4", "--set", "ppo.n_steps=4", "--set", "ppo.batch_size=16",
            "--set", "ppo.eval_every_steps=16", "--set", "ppo.n_epochs=1"]
+    import glob
+    import tempfile
+
+    sb3_dirs = set(glob.glob(f"{tempfile.gettempdir()}/SB3-*"))
     assert main(["imitate", CLIP, "--method", "both", "--out", str(out), "--steps", "32"] + TINY + ppo) == 0
+    assert set(glob.glob(f"{tempfile.gettempdir()}/SB3-*")) == sb3_dirs  # nothing left in /tmp
     for f in OUTPUTS + ("ppo_policy.pt", "ppo_checkpoint.zip", "ppo_motion.bvh"):
         assert (out / f).is_file(), f
     m = json.loads((out / "metrics.json").read_text())

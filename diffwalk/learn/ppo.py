@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from ..envs.vec_env import ImitationVectorEnv
@@ -180,6 +181,9 @@ def train_ppo(venv: ImitationVectorEnv, *, cfg: PPOConfig = PPOConfig(), policy_
                     ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu", verbose=0,
                     policy_kwargs={"net_arch": {"pi": list(policy_cfg.hidden), "vf": list(policy_cfg.hidden)},
                                    "activation_fn": act, "log_std_init": policy_cfg.log_std_init})
+    # SB3's default logger makes an empty /tmp/SB3-<time> folder at every learn(); ours records
+    # its own history
+    model.set_logger(Logger(folder=None, output_formats=[]))
     cb = _Callback(norm=norm, eval_fn=eval_fn, eval_every=cfg.eval_every_steps, progress_fn=progress_fn,
                    max_seconds=cfg.max_minutes * 60.0, wall0=wall0, steps0=steps0, history=history,
                    W=venv.num_envs)
