@@ -224,6 +224,6 @@ def test_find_cycle_of_a_non_looping_reference(walker, playback):
                     body_pos=r["body_pos"].double().numpy(), contacts=np.zeros((len(k), 0), bool),
                     contact_bodies=(), fps=playback.hz, loop=False)
     a, b = find_cycle(ref, min_seconds=0.8)
-    assert (b - a) % n == 0 and b - a >= n
+    assert b - a == n  # one cycle, not two or three
     pb2 = make_playback(ref, walker)
     assert pb2.cycle == (a, b) and abs(pb2.period - (b - a) / playback.hz) < 1.0 / playback.hz

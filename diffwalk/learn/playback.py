@@ -12,7 +12,8 @@ the cycle's horizontal root displacement (no turning: the heading is the same ev
 A reference that is not flagged as a loop (a walk with a start, several steps and an end) is
 first cut to its best cycle: the pair of frames, at least ``min_cycle_seconds`` apart, whose
 poses (body positions relative to the root, in the root's heading frame, and their velocities)
-differ least; that segment is then blended and looped like a cycle.
+differ least, of the shortest such length (one stride rather than two, see ``find_cycle``);
+that segment is then blended and looped like a cycle.
 
 The blended cycle is resampled to the physics rate (75 Hz) with an integer number of frames
 ``N`` (the period is stretched by less than half a physics step), and every quantity the
@@ -167,10 +168,14 @@ def _pose_features(ref: Reference) -> tuple[np.ndarray, np.ndarray]:
     return f, v
 
 
-def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float = 0.01) -> tuple[int, int]:
+def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float = 0.01,
+               shortest_within: float = 1.5) -> tuple[int, int]:
     """(first, last) frames of the best cycle of a reference: at least ``min_seconds`` apart,
-    with the smallest squared difference of poses (plus ``velocity_weight`` times that of
-    their velocities [s^2])"""
+    with a small squared difference of poses (plus ``velocity_weight`` times that of their
+    velocities [s^2]). Two strides close about as well as one, so of the lengths whose best
+    pair is within ``shortest_within`` times the smallest difference (plus 1e-4), the shortest
+    is taken: a one-stride cycle gives the policy's worlds twice the phases per stride that a
+    two-stride one does (measured on bandai_namco walk_normal_001: 1.08 s instead of 2.13 s)."""
     f, v = _pose_features(ref)
     T = len(f)
     gap = max(1, int(round(min_seconds * ref.fps)))
@@ -179,7 +184,11 @@ def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float 
     d = ((f[:, None] - f[None]) ** 2).sum(-1) + velocity_weight * ((v[:, None] - v[None]) ** 2).sum(-1)
     i, j = np.meshgrid(np.arange(T), np.arange(T), indexing="ij")
     d = np.where(j - i >= gap, d, np.inf)
-    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
+    best = float(d.min())
+    length = np.where(d <= shortest_within * best + 1e-4, j - i, T)
+    L = int(length.min())
+    cand = np.where(j - i == L, d, np.inf)
+    a, b = np.unravel_index(int(np.argmin(cand)), d.shape)
     return int(a), int(b)
 
 
