@@ -172,9 +172,9 @@ def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float 
                shortest_within: float = 1.5) -> tuple[int, int]:
     """(first, last) frames of the best cycle of a reference: at least ``min_seconds`` apart,
     with a small squared difference of poses (plus ``velocity_weight`` times that of their
-    velocities [s^2]). Two strides close about as well as one, so of the lengths whose best
-    pair is within ``shortest_within`` times the smallest difference (plus 1e-4), the shortest
-    is taken: a one-stride cycle gives the policy's worlds twice the phases per stride that a
+    velocities [s^2]). Two strides close about as well as one, so the shortest length whose
+    best pair is within ``shortest_within`` times the smallest difference (plus 1e-4) is found
+    and the best pair up to a quarter longer than it is taken: a one-stride cycle gives the policy's worlds twice the phases per stride that a
     two-stride one does (measured on bandai_namco walk_normal_001: 1.08 s instead of 2.13 s)."""
     f, v = _pose_features(ref)
     T = len(f)
@@ -185,9 +185,9 @@ def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float 
     i, j = np.meshgrid(np.arange(T), np.arange(T), indexing="ij")
     d = np.where(j - i >= gap, d, np.inf)
     best = float(d.min())
-    length = np.where(d <= shortest_within * best + 1e-4, j - i, T)
-    L = int(length.min())
-    cand = np.where(j - i == L, d, np.inf)
+    L = int(np.where(d <= shortest_within * best + 1e-4, j - i, T).min())
+    # the best pair among lengths near that one (up to a quarter longer: the same stride count)
+    cand = np.where((j - i >= L) & (j - i <= 1.25 * L), d, np.inf)
     a, b = np.unravel_index(int(np.argmin(cand)), d.shape)
     return int(a), int(b)
 
