@@ -174,8 +174,9 @@ def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float 
     with a small squared difference of poses (plus ``velocity_weight`` times that of their
     velocities [s^2]). Two strides close about as well as one, so the shortest length whose
     best pair is within ``shortest_within`` times the smallest difference (plus 1e-4) is found
-    and the best pair up to a quarter longer than it is taken: a one-stride cycle gives the policy's worlds twice the phases per stride that a
-    two-stride one does (measured on bandai_namco walk_normal_001: 1.08 s instead of 2.13 s)."""
+    and the best pair up to a quarter longer than it is taken: a one-stride cycle gives the
+    policy's worlds twice the phases per stride that a two-stride one does (bandai_namco
+    walk_normal_001: 1.08 s instead of 2.13 s)."""
     f, v = _pose_features(ref)
     T = len(f)
     gap = max(1, int(round(min_seconds * ref.fps)))

@@ -272,12 +272,15 @@ class GaitOCP:
         if len(sel):
             part("clearance", md.clearance(p)[[int(i) for i in sel]])
         lim = self.problem.limits
-        for name, on, foot in (("swing", lim.swing_clearance > 0, self.swing_foot),
-                               ("stance", lim.stance_height is not None, self.leading_foot)):
-            if on:
-                pts = np.nonzero(md.contact_foot == foot())[0]
-                r = ca.DM(md.dyn.cp_radius[md.contact_index[pts]])
-                part(name, md.contact_points(p, ca.DM.zeros(nv))[0][[int(i) for i in pts], 2] - r)
+        feet = {}  # sole heights of the contact-timing limits: name -> foot
+        if lim.swing_clearance > 0:
+            feet["swing"] = self.swing_foot()
+        if lim.stance_height is not None:
+            feet["stance"] = self.leading_foot()
+        for name, foot in feet.items():
+            pts = np.nonzero(md.contact_foot == foot)[0]
+            r = ca.DM(md.dyn.cp_radius[md.contact_index[pts]])
+            part(name, md.contact_points(p, ca.DM.zeros(nv))[0][[int(i) for i in pts], 2] - r)
         self.q_rows = rows
         Q = ca.vertcat(*parts)
         xT = ca.vertcat(xs, T)
@@ -469,14 +472,11 @@ class GaitOCP:
     def leading_foot(self) -> int:
         """index into ``model.contact_feet`` of the foot that leads the half cycle (carries the
         weight through it): the right one for ``warm_start.start: right_touchdown``, else the
-        left one (left is +y: Z up, X forward, Y left)"""
+        left one (``GaitModel.left_foot``)"""
         md = self.model
         if len(md.contact_feet) != 2:
             raise ValueError(f"{md.articulation.name}: a gait needs two feet, got {list(md.contact_feet)}")
-        p0 = np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)])
-        y = np.array(md.contact_points(p0, np.zeros(md.nv))[0])[:, 1]
-        left = int(np.argmax([y[md.contact_foot == j].mean() for j in range(2)]))
-        return 1 - left if self.problem.warm_start.start == "right_touchdown" else left
+        return 1 - md.left_foot if self.problem.warm_start.start == "right_touchdown" else md.left_foot
 
     def swing_foot(self) -> int:
         """the other foot: the one that swings through the half cycle"""

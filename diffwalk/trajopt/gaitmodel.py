@@ -110,6 +110,9 @@ class GaitModel:
         self.contact_feet = tuple(contact_bodies)
         self.contact_foot = np.array([ids.index(int(b)) for b in self.contact_body])
         """which of ``contact_bodies`` each modelled point belongs to"""
+        y = rest_pos[self.contact_index, 1]
+        self.left_foot = int(np.argmax([y[self.contact_foot == j].mean() for j in range(len(ids))]))
+        """which of ``contact_bodies`` is on the left at rest (+y: Z up, X forward, Y left)"""
         self.clearance_index = np.array([i for i in range(cd.ncp) if i not in set(modelled)], dtype=int)
         self.nc, self.ncl = len(self.contact_index), len(self.clearance_index)
         self.cutoff = CONTACT_CUTOFF * self.options.contact_width

@@ -161,16 +161,12 @@ class Guesser:
             stance[swing] = tau < double_support
         return stance
 
-    def _rest_contact_points(self) -> np.ndarray:
-        """(nc, 3) the modelled sole points at the rest pose, root level [m]"""
+    def _sole_height(self) -> float:
+        """height of the lowest sole point above the ground at the rest pose [m]"""
         md = self.md
         pos, _ = md.contact_points(np.concatenate([md.articulation.rest_q()[:3], np.zeros(md.nv - 3)]),
                                    np.zeros(md.nv))
-        return np.array(pos)
-
-    def _sole_height(self) -> float:
-        """height of the lowest sole point above the ground at the rest pose [m]"""
-        return float(self._rest_contact_points()[:, 2].min())
+        return float(np.array(pos)[:, 2].min())
 
     def static_depth(self, feet: int) -> float:
         """penetration at which ``feet`` flat soles carry the character's weight [m]"""
