@@ -8,6 +8,7 @@ Usage:
   diffwalk bench sim [--format json] [--device cpu]     simulator speed beside MuJoCo
   diffwalk character NAME_OR_FILE [--mjcf OUT.xml]      summary of a character, MJCF export
   diffwalk imitate CLIP [--character walker] [--out DIR] train a controller that performs the clip
+  diffwalk evaluate RUN [--quick]                       pushes, noise, a changed world, MuJoCo
   diffwalk trajopt PROBLEM.yaml [--out DIR]             optimise a periodic gait (CasADi, IPOPT)
 
 Run `diffwalk COMMAND --help` for a command's options. Bad input exits with status 2 and a
@@ -29,6 +30,7 @@ COMMANDS = {
     "bench": ("diffwalk.bench", "benchmarks (bench sim)"),
     "character": ("diffwalk.character.cli", "summarise a character, export MJCF"),
     "imitate": ("diffwalk.learn.imitate", "train a controller that performs a motion clip in physics"),
+    "evaluate": ("diffwalk.evaluation.cli", "test a trained controller: pushes, noise, changed worlds, MuJoCo"),
     "trajopt": ("diffwalk.trajopt.cli", "optimise a periodic gait by direct collocation (CasADi, IPOPT)"),
 }
 

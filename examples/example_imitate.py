@@ -18,12 +18,14 @@ from pathlib import Path
 
 import torch
 
+from diffwalk.learn.config import LossConfig
+
 
 class Example:
     def __init__(self, clip: str, steps: int, worlds: int, seed: int = 0):
         from diffwalk.character import load_character
         from diffwalk.envs.imitation import ImitationEnv
-        from diffwalk.learn.config import EnvConfig, LossConfig, PolicyConfig
+        from diffwalk.learn.config import EnvConfig, PolicyConfig
         from diffwalk.learn.reference import load_reference
         from diffwalk.learn.playback import make_playback
         from diffwalk.learn.policy import MLPPolicy
@@ -35,6 +37,7 @@ class Example:
         self.playback = make_playback(ref, self.art)
         self.env_cfg = EnvConfig()
         self.env = ImitationEnv(self.art, self.playback, self.env_cfg, LossConfig(), worlds=worlds, seed=seed)
+        self.env_cfg = self.env.cfg  # the rates resolved for the character
         self.policy = MLPPolicy(self.env.observation_size, self.env.action_size, PolicyConfig())
         self.steps = steps
         self.metrics: dict = {}
@@ -50,16 +53,20 @@ class Example:
         train(self.env, policy=self.policy, horizon=8, max_env_steps=self.steps, progress_fn=progress)
 
     def render(self, path: Path):
-        from diffwalk.learn.evaluate import evaluate
+        from diffwalk.evaluation.evaluate import test_rollouts
+        from diffwalk.learn.config import EvalConfig
         from diffwalk.learn.plots import preview
 
-        self.metrics, traj = evaluate(self.policy, self.art, self.playback, self.env_cfg, seconds=4.0)
+        test, traj = test_rollouts(self.policy, self.art, self.playback, self.env_cfg, LossConfig(),
+                                   EvalConfig(seconds=4.0, starts=4))
+        self.metrics = {"pose_error_m": test["pose_error_m"]["mean"], "root_error_mean_m":
+                        test["root_error_mean_m"]["mean"], "starts_without_fall": test["worlds_without_fall"]}
         preview(self.art, traj["q"], traj["q_ref"], path)
         print({k: round(v, 4) if isinstance(v, float) else v for k, v in self.metrics.items()})
 
     def test_final(self):
-        assert torch.isfinite(torch.tensor(self.metrics["eval/pose_error_m"]))
-        assert 0.0 <= self.metrics["eval/pose_error_m"] < 1.0
+        assert torch.isfinite(torch.tensor(self.metrics["pose_error_m"]))
+        assert 0.0 <= self.metrics["pose_error_m"] < 1.0
         assert all(torch.isfinite(p).all() for p in self.policy.parameters())
 
 

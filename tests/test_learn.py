@@ -20,7 +20,7 @@ from diffwalk.motion.reference import Reference
 CLIP = "mocap/walk.bvh"
 TINY = ["--set", "gradient.worlds=4", "--set", "gradient.horizon=2", "--set", "gradient.eval_every=5",
         "--set", "gradient.eval_seconds=0.5", "--set", "gradient.checkpoint_every=2", "--set", "eval.seconds=1",
-        "--set", "policy.hidden=[32]", "--no-progress"]
+        "--set", "policy.hidden=[32]", "--set", "eval.starts=2", "--no-progress", "--no-robustness"]
 OUTPUTS = ("config.yaml", "config.json", "reference.npz", "policy.pt", "policy_last.pt", "checkpoint.pt",
            "metrics.json", "motion.bvh", "learning_curve.png", "per_joint_error.png", "preview.png", "history.csv")
 
@@ -85,9 +85,18 @@ def test_tiny_run_writes_every_output(tmp_path, capsys):
         assert (out / f).is_file(), f
     assert any((out / "tensorboard" / "gradient").iterdir())
     m = json.loads((out / "metrics.json").read_text())
-    assert np.isfinite(m["eval/pose_error_m"]) and 0 <= m["eval/pose_error_m"] < 1.0
-    assert 0 <= m["eval/deepmimic_reward"] <= 1
-    assert m["time/env_steps"] == 24 and m["eval/seconds"] == pytest.approx(1.0, abs=0.1)
+    assert np.isfinite(m["test/pose_error_m"]) and 0 <= m["test/pose_error_m"] < 1.0
+    assert m["test/starts"] == 2 and 0 <= m["test/starts_without_fall"] <= 2
+    assert m["time/env_steps"] == 24 and m["test/seconds"] == pytest.approx(1.0, abs=0.1)
+    assert m["strength"] == "human" and m["control"]["physics_hz"] == 75 and m["control"]["frame_skip"] == 5
+    test = m["gradient"]["test"]
+    for key in ("pose_error_raw_m", "pose_error_com_m", "joint_angle_error_deg", "root_error_mean_m",
+                "along_path_mean_m", "sideways_mean_m", "heading_error_mean_deg", "power_W_per_kg"):
+        assert np.isfinite(test[key]["mean"]) and test[key]["worst"] >= test[key]["mean"] - 1e-12, key
+    walker = load_character("walker")
+    assert set(test["joints"]) == {walker.body_names[b] for b in walker.joint_body}
+    assert test["reference_one_step_lag_m"] < test["reference_frozen_start_m"]
+    assert m["gradient"]["validation"]["count"] >= 1
     # the policy loads with weights_only=True and runs
     art = load_character("walker")
     pol = load_policy(out / "policy.pt", observation_size(art), art.action_size, PolicyConfig(hidden=(32,)))
@@ -180,8 +189,8 @@ def test_both_methods_in_one_run(tmp_path):
         assert (out / f).is_file(), f
     m = json.loads((out / "metrics.json").read_text())
     assert m["gradient"]["time/env_steps"] == 32 and m["ppo"]["time/env_steps"] >= 32
-    assert set(m["comparison"]["steps_to_0.15m"]) == {"gradient", "ppo"}
-    assert np.isfinite(m["ppo"]["eval/pose_error_m"])
+    assert {"gradient", "ppo"} <= set(m["comparison"]["steps_to_0.15m"])
+    assert np.isfinite(m["ppo"]["test/pose_error_m"])
     sd = torch.load(out / "ppo_policy.pt", weights_only=True)
     assert "obs_mean" in sd and any(k.startswith("policy.") for k in sd)
     assert any((out / "tensorboard" / "ppo").iterdir())

@@ -11,4 +11,4 @@ def test_example_imitate_runs(tmp_path):
                         "--out", str(tmp_path / "ex.png")], capture_output=True, text=True, timeout=600, cwd=root)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "ex.png").read_bytes()[:4] == b"\x89PNG"
-    assert "eval/pose_error_m" in r.stdout
+    assert "pose_error_m" in r.stdout

@@ -6,7 +6,7 @@ import pytest
 from diffwalk.character import load_character
 from diffwalk.sim import mujoco_compare as mc
 
-CHARACTERS = ["walker", "ybot"]
+CHARACTERS = ["walker", "ybot", "humanoid3d"]
 
 
 @pytest.fixture(scope="module", params=CHARACTERS)
@@ -36,10 +36,11 @@ def test_driven_trajectory_converges_to_mujoco(art):
 def test_contact_outcome_agrees_with_mujoco(art, scenario):
     r = mc.compare_contact(art, scenario, seconds=2.0)
     assert r["difference_m"] <= 0.05, r
+    rest = art.body_pos[0][2]
     if scenario == "standing":
-        assert r["root_height_ours"] > 0.9
+        assert r["root_height_ours"] > 0.9 * rest
     else:
-        assert r["root_height_ours"] < 0.3
+        assert r["root_height_ours"] < 0.3 * rest
 
 
 def test_comparison_detects_a_wrong_model(art):
@@ -50,7 +51,7 @@ def test_comparison_detects_a_wrong_model(art):
     from diffwalk.sim.terms import dynamics_terms, passive_articulation
 
     mass = art.body_mass.copy()
-    mass[art.body_index("thigh_l")] *= 1.05
+    mass[int(np.argmax(mass[1:])) + 1] *= 1.05  # the heaviest part but the root
     wrong = art.replace(body_mass=mass, body_inertia=art.body_inertia * (mass / art.body_mass)[:, None, None])
     mm = mujoco.MjModel.from_xml_string(export_mjcf(passive_articulation(art), floor=False))
     md = mujoco.MjData(mm)

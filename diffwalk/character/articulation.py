@@ -108,6 +108,24 @@ class PartSpec:
     """None: the part is not driven (the root, welded parts, or a passive joint)"""
     armature: float = 0.0
     damping: float = 0.0
+    fall_contact: bool | None = None
+    """True: this part touching the ground is a fall (DeepMimic's ``EnableFallContact``);
+    None: not said (the character then has no fall-contact flags unless another part says)"""
+
+
+@dataclass(frozen=True)
+class StrengthPreset:
+    """A named set of drive gains and torque limits of a character (``strength:`` in a
+    character file): ``thesis`` (the thesis' servo drives), ``human`` (human-scale limits)..."""
+
+    name: str
+    description: str
+    stiffness: np.ndarray
+    """drive spring per dof [N m/rad], shape (nv,)"""
+    damping: np.ndarray
+    """drive damper per dof [N m s/rad], shape (nv,)"""
+    max_force: np.ndarray
+    """torque limit per driven joint [N m], shape (nj,): the norm of the joint's drive torques"""
 
 
 @dataclass(frozen=True)
@@ -173,6 +191,16 @@ class Articulation:
     """bool, shape (ng,)"""
     parts: tuple[PartSpec, ...] = field(repr=False, default=())
     """the specs this was compiled from (for export)"""
+    fall_contact: np.ndarray | None = None
+    """bool per body, shape (nb,): ground contact of this part is a fall (early termination);
+    None: the file does not say (imitation then allows feet, shins and toes by name)"""
+    control_hz: float | None = None
+    """the character's own control rate [1/s] (DeepMimic's controller ``UpdateRate``); None:
+    SPEC's 15 Hz"""
+    strength_presets: tuple[StrengthPreset, ...] = field(repr=False, default=())
+    """named drive gains and torque limits the file defines (see ``with_strength``)"""
+    strength: str = "file"
+    """the preset the drives come from; ``file``: as the character file writes them"""
 
     # sizes -------------------------------------------------------------------------------
     @property
@@ -247,6 +275,76 @@ class Articulation:
         """a copy with some arrays replaced (e.g. masses for a parameter study)"""
         new = dataclasses.replace(self, **{k: _ro(np.asarray(v, dtype=float)) for k, v in kw.items()})
         return new
+
+    @property
+    def strength_names(self) -> tuple[str, ...]:
+        """the presets ``with_strength`` accepts: ``file`` and the file's own"""
+        return ("file",) + tuple(p.name for p in self.strength_presets)
+
+    def with_strength(self, name: str) -> "Articulation":
+        """The character with the drive gains and torque limits of preset ``name`` (``file``:
+        as written; ``auto``: ``human`` where the file defines it, else as written)."""
+        if name == "auto":
+            name = "human" if any(p.name == "human" for p in self.strength_presets) else "file"
+        if name == self.strength:
+            return self
+        if name == "file":
+            base = next((p for p in self.strength_presets if p.name == "file"), None)
+            if base is None:
+                raise CharacterError(f"{self.name}: the drives as written are no longer known")
+            preset = base
+        else:
+            preset = next((p for p in self.strength_presets if p.name == name), None)
+            if preset is None:
+                raise CharacterError(
+                    f"{self.name}: no strength preset {name!r}; known: {', '.join(self.strength_names)}, auto")
+        # the drives as written stay available under "file"
+        keep = self.strength_presets
+        if self.strength == "file" and not any(p.name == "file" for p in keep):
+            keep = keep + (StrengthPreset("file", "as written in the character file", self.dof_stiffness,
+                                          self.dof_drive_damping, self.joint_max_force),)
+        return dataclasses.replace(self, dof_stiffness=_ro(preset.stiffness), dof_drive_damping=_ro(preset.damping),
+                                   joint_max_force=_ro(preset.max_force), strength=name, strength_presets=keep)
+
+    def role_bodies(self) -> dict[str, int]:
+        """the head, hands and feet (``head``, ``hand_l``, ``hand_r``, ``foot_l``, ``foot_r``):
+        by name (walker and ybot names, DeepMimic's ``neck``, ``left_wrist``, ``left_ankle``...),
+        else from the rest pose: the lowest leaf of each side is its foot, the highest leaf the
+        head, the leaf farthest to each side of the rest its hand"""
+        names = {n: i for i, n in enumerate(self.body_names)}
+        by_name = {"head": ("head", "neck", "Head"), "hand_l": ("hand_l", "left_wrist", "left_hand", "LeftHand"),
+                   "hand_r": ("hand_r", "right_wrist", "right_hand", "RightHand"),
+                   "foot_l": ("foot_l", "left_ankle", "left_foot", "LeftFoot"),
+                   "foot_r": ("foot_r", "right_ankle", "right_foot", "RightFoot")}
+        out = {}
+        for role, cands in by_name.items():
+            hit = next((names[c] for c in cands if c in names), None)
+            if hit is not None:
+                out[role] = hit
+        if len(out) == len(by_name):
+            return out
+        X, _ = forward_kinematics(self, self.rest_q())
+        leaves = [b for b in range(1, self.body_count) if not self.children(b)]
+        left = [b for b in leaves if X[b, 1] > X[0, 1] + 1e-6]
+        right = [b for b in leaves if X[b, 1] < X[0, 1] - 1e-6]
+        if left:
+            out.setdefault("foot_l", min(left, key=lambda b: X[b, 2]))
+        if right:
+            out.setdefault("foot_r", min(right, key=lambda b: X[b, 2]))
+        if leaves:
+            out.setdefault("head", max(leaves, key=lambda b: X[b, 2]))
+        rest = [b for b in leaves if b not in out.values()]
+        if rest:
+            out.setdefault("hand_l", max(rest, key=lambda b: X[b, 1]))
+            out.setdefault("hand_r", min(rest, key=lambda b: X[b, 1]))
+        return out
+
+    def fall_contact_mask(self, allowed_fragments: tuple[str, ...] = ("foot", "shin", "toe")) -> np.ndarray:
+        """bool per body: ground contact of this part is a fall. The file's flags where it has
+        them, else every part whose name contains none of ``allowed_fragments``."""
+        if self.fall_contact is not None:
+            return np.asarray(self.fall_contact, dtype=bool)
+        return np.array([not any(f in n for f in allowed_fragments) for n in self.body_names])
 
 
 # --------------------------------------------------------------------------------------
@@ -368,8 +466,13 @@ def _ro(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>") -> Articulation:
-    """Validate a part list and compile it. Errors name ``source`` and the part."""
+def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>", *,
+                  presets: dict[str, tuple[str, dict[str, DriveSpec]]] | None = None,
+                  control_hz: float | None = None) -> Articulation:
+    """Validate a part list and compile it. Errors name ``source`` and the part.
+
+    ``presets``: strength presets, name -> (description, drive per driven part name); a driven
+    part the preset leaves out keeps its own drive. ``control_hz``: the character's control rate."""
     if not parts:
         raise CharacterError(f"{source}: no parts")
     by_name: dict[str, PartSpec] = {}
@@ -514,8 +617,38 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>")
             g_quat.append(np.asarray(g.quat) / np.linalg.norm(g.quat))
             g_contact.append(bool(g.contact))
 
+    fall = None
+    if any(p.fall_contact is not None for p in order):
+        fall = _ro(np.array([bool(p.fall_contact) for p in order], dtype=bool))
+    compiled_presets = []
+    for pname, (desc, drives) in (presets or {}).items():
+        unknown = sorted(set(drives) - set(by_name))
+        if unknown:
+            raise CharacterError(f"{source}: strength.{pname}: unknown part {unknown[0]!r}")
+        undriven = sorted(n for n in drives if by_name[n].drive is None or not by_name[n].axes)
+        if undriven:
+            raise CharacterError(f"{source}: strength.{pname}.parts.{undriven[0]}: the part has no drive")
+        st = np.array(stiff, dtype=float)
+        dd = np.array(ddamp, dtype=float)
+        mf = np.array(joint_max, dtype=float)
+        for j, b in enumerate(joint_body):
+            p = order[b]
+            drv = drives.get(p.name)
+            if drv is None:
+                continue
+            mf[j] = drv.max_force
+            s0 = start[b]
+            st[s0:s0 + count[b]] = drv.stiffness
+            dd[s0:s0 + count[b]] = drv.damping
+        compiled_presets.append(StrengthPreset(pname, desc, _ro(st), _ro(dd), _ro(mf)))
+    if control_hz is not None and not (np.isfinite(control_hz) and control_hz > 0):
+        raise CharacterError(f"{source}: control rate must be positive, got {control_hz}")
+
     return Articulation(
         name=name,
+        fall_contact=fall,
+        control_hz=None if control_hz is None else float(control_hz),
+        strength_presets=tuple(compiled_presets),
         body_names=tuple(p.name for p in order),
         body_parent=_ro(body_parent),
         body_pos=_ro(body_pos),

@@ -19,6 +19,15 @@ Format (see ``builtin/walker.yaml`` for a complete one)::
         ...
         joint: {y: [-90, 60], -z: [-40, 40]}   # free axes in order, limits in degrees
         drive: {max_force: 15000}              # optional per-part override; drive: null = passive
+        fall_contact: false                    # optional: true if its ground contact is a fall
+    control_hz: 30                 # optional: the character's control rate (default SPEC's 15)
+    strength:                      # optional named presets of drive gains and torque limits
+      human:
+        description: human-scale torque limits
+        defaults: {stiffness: 1200, damping: 120, max_force: 480}   # every driven part
+        parts: {head: {max_force: 120}}                             # per-part overrides
+
+``max_force`` bounds the norm of a joint's drive torques (all its axes together) [N m].
 
 A joint axis is one of ``x y z -x -y -z`` (the part's frame) or a list
 ``[{axis: [ax, ay, az], range: [lo, hi], name: ..., anchor: [...]}]``.  A part without
@@ -51,10 +60,11 @@ from .articulation import (
 
 BUILTIN_DIR = Path(__file__).parent / "builtin"
 
-_TOP_KEYS = {"name", "description", "defaults", "parts"}
+_TOP_KEYS = {"name", "description", "defaults", "parts", "strength", "control_hz"}
+_PRESET_KEYS = {"description", "defaults", "parts"}
 _DEFAULT_KEYS = {"drive", "armature", "damping"}
 _PART_KEYS = {"name", "parent", "mass", "pos", "quat", "joint", "shape", "shapes", "com", "inertia",
-              "drive", "armature", "damping", "contact"}
+              "drive", "armature", "damping", "contact", "fall_contact"}
 _DRIVE_KEYS = {"stiffness", "damping", "max_force"}
 _AXIS_KEYS = {"axis", "range", "name", "anchor", "armature", "damping"}
 _SHAPE_KEYS = {
@@ -283,8 +293,11 @@ def parse_character(data, source: str = "<character>") -> Articulation:
                 raise CharacterError(f"{where}.inertia: expected 3 diagonal values or a 3x3 list")
             if np.any(np.linalg.eigvalsh(np.array(inertia)) <= 0):
                 raise CharacterError(f"{where}.inertia: must be positive definite")
+        fall = p.get("fall_contact")
+        if fall is not None and not isinstance(fall, bool):
+            raise CharacterError(f"{where}.fall_contact: expected true or false, got {fall!r}")
         parts.append(PartSpec(
-            name=pname, parent=parent, mass=mass,
+            name=pname, parent=parent, mass=mass, fall_contact=fall,
             pos=_vec(p.get("pos", [0, 0, 0]), 3, f"{where}.pos"),
             quat=_vec(p.get("quat", [0, 0, 0, 1]), 4, f"{where}.quat"),
             geoms=geoms, axes=axes,
@@ -294,18 +307,63 @@ def parse_character(data, source: str = "<character>") -> Articulation:
             armature=_num(p.get("armature", d_arm), f"{where}.armature", nonneg=True),
             damping=_num(p.get("damping", d_damp), f"{where}.damping", nonneg=True),
         ))
-    return compile_parts(name, parts, source)
+    presets = _presets(data.get("strength"), {p.name: p for p in parts}, source)
+    control_hz = None
+    if data.get("control_hz") is not None:
+        control_hz = _num(data["control_hz"], f"{source}: control_hz", positive=True)
+    return compile_parts(name, parts, source, presets=presets, control_hz=control_hz)
+
+
+def _presets(d, parts: dict[str, PartSpec], source: str) -> dict:
+    """strength presets: name -> (description, drive per driven part)"""
+    if d is None:
+        return {}
+    if not isinstance(d, dict):
+        raise CharacterError(f"{source}: strength: expected a mapping of preset names to presets")
+    out = {}
+    for name, preset in d.items():
+        where = f"{source}: strength.{name}"
+        if not isinstance(name, str) or name in ("file", "auto"):
+            raise CharacterError(f"{where}: 'file' and 'auto' are reserved names")
+        _check_keys(preset, _PRESET_KEYS, where)
+        desc = preset.get("description", "")
+        if not isinstance(desc, str):
+            raise CharacterError(f"{where}.description: expected a string")
+        defaults = preset.get("defaults") or {}
+        _check_keys(defaults, _DRIVE_KEYS, f"{where}.defaults")
+        per_part = preset.get("parts") or {}
+        if not isinstance(per_part, dict):
+            raise CharacterError(f"{where}.parts: expected a mapping of part names to drives")
+        for pn in per_part:
+            if pn not in parts:
+                raise CharacterError(f"{where}.parts: unknown part {pn!r}; known parts: {', '.join(parts)}")
+        drives = {}
+        for pn, p in parts.items():
+            if p.drive is None or not p.axes or p.parent is None:
+                if pn in per_part:
+                    raise CharacterError(f"{where}.parts.{pn}: the part has no drive")
+                continue
+            drv = _drive(defaults, p.drive, f"{where}.defaults")
+            if pn in per_part:
+                drv = _drive(per_part[pn], drv, f"{where}.parts.{pn}")
+            drives[pn] = drv
+        out[name] = (desc, drives)
+    return out
 
 
 def load_character(name_or_path: str | os.PathLike) -> Articulation:
-    """A built-in character by name (``walker``, ``ybot``), a YAML file or an MJCF file."""
+    """A built-in character by name (``walker``, ``ybot``, ``humanoid3d``), a YAML file, an MJCF
+    file or a DeepMimic character file (with its ``NAME_ctrl.txt`` controller beside it)."""
     s = str(name_or_path)
     p = Path(s)
-    if not p.suffix and (BUILTIN_DIR / f"{s}.yaml").exists():
-        p = BUILTIN_DIR / f"{s}.yaml"
+    if not p.suffix:
+        for ext in (".yaml", ".txt"):
+            if (BUILTIN_DIR / f"{s}{ext}").exists():
+                p = BUILTIN_DIR / f"{s}{ext}"
+                break
     if not p.exists():
-        known = ", ".join(sorted(x.stem for x in BUILTIN_DIR.glob("*.yaml")))
-        raise CharacterError(f"{s}: no such character file, and not a built-in character ({known})")
+        raise CharacterError(f"{s}: no such character file, and not a built-in character "
+                             f"({', '.join(builtin_names())})")
     if p.suffix.lower() == ".xml":
         from .mjcf import load_mjcf
 
@@ -314,6 +372,10 @@ def load_character(name_or_path: str | os.PathLike) -> Articulation:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise CharacterError(f"{p}: cannot read: {e}") from None
+    from .deepmimic import is_deepmimic_character, load_deepmimic_character
+
+    if is_deepmimic_character(text):
+        return load_deepmimic_character(p)
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except CharacterError as e:
@@ -326,4 +388,6 @@ def load_character(name_or_path: str | os.PathLike) -> Articulation:
 
 
 def builtin_names() -> list[str]:
-    return sorted(x.stem for x in BUILTIN_DIR.glob("*.yaml"))
+    names = {x.stem for x in BUILTIN_DIR.glob("*.yaml")}
+    names |= {x.stem for x in BUILTIN_DIR.glob("*.txt") if not x.stem.endswith("_ctrl")}
+    return sorted(names)

@@ -32,12 +32,14 @@ import numpy as np
 import torch
 
 from ..character import Articulation
-from ..learn.config import EnvConfig, LossConfig
+from ..learn.config import EnvConfig, LossConfig, RandomizeConfig
+from ..learn.policy import RunningNorm
 from ..learn.observations import Observer
 from ..learn.playback import Playback
 from ..learn.simstep import DecisionSim
 from ..rewards import DeepMimicConfig, PoseState, Skeleton, deepmimic_reward, pose_error_m
 from ..sim.model import Model
+from .perturb import Randomizer
 
 
 @dataclass
@@ -65,7 +67,11 @@ class ImitationEnv:
 
     def __init__(self, art: Articulation, playback: Playback, cfg: EnvConfig = EnvConfig(),
                  loss_cfg: LossConfig = LossConfig(), *, worlds: int = 1, seed: int = 0,
-                 deepmimic: DeepMimicConfig = DeepMimicConfig(), sim_threads: int | None = None):
+                 deepmimic: DeepMimicConfig = DeepMimicConfig(), sim_threads: int | None = None,
+                 randomize: RandomizeConfig | None = None):
+        """``randomize``: pushes, observation noise and per-world model factors of training
+        worlds (``diffwalk.envs.perturb``); None: the model as it is."""
+        cfg = cfg.for_character(art)
         self.art = art
         self.cfg = cfg
         self.loss_cfg = loss_cfg
@@ -76,7 +82,8 @@ class ImitationEnv:
         self.sim = DecisionSim(self.model, substeps=cfg.substeps, frame_skip=cfg.frame_skip,
                                physics_hz=cfg.physics_hz,
                                threads=cfg.sim_threads if sim_threads is None else sim_threads)
-        self.observer = Observer(art, self.dtype, cfg.contact_height_m, tuple(cfg.contact_allowed),
+        self.observer = Observer(art, self.dtype, cfg.contact_height_m,
+                                 None if cfg.contact_allowed is None else tuple(cfg.contact_allowed),
                                  cfg.root_offset_clip_m if cfg.track_root_xy else 0.0)
         self.skeleton = Skeleton.from_articulation(art)
         self.deepmimic_cfg = deepmimic
@@ -97,6 +104,16 @@ class ImitationEnv:
         self.t = torch.zeros(W, dtype=torch.long)
         """decisions since the episode started"""
         self.strength = torch.ones(W, art.joint_count, dtype=self.dtype)
+        self.scale: torch.Tensor | None = None
+        """per-world factors of masses, ground stiffness, ground damping, friction (W, 4)
+        (``diffwalk.sim.SCALES``); None: the model as it is"""
+        self.randomizer = None
+        if randomize is not None and (randomize.pushes or randomize.scales or randomize.observation_noise > 0):
+            self.randomizer = Randomizer(randomize, art, W, cfg.decision_seconds, self.generator, self.dtype)
+            if randomize.scales:
+                self.scale = self.randomizer.scale
+        self._obs_stats = RunningNorm(self.observer.size) if (
+            self.randomizer is not None and randomize.observation_noise > 0) else None
         self._kin = None
         self.reset(torch.ones(W, dtype=torch.bool))
 
@@ -112,14 +129,25 @@ class ImitationEnv:
         return self.playback.at(k)
 
     def state_dict(self) -> dict:
-        return {"q": self.q.detach().clone(), "qd": self.qd.detach().clone(), "k": self.k.clone(),
-                "t": self.t.clone(), "strength": self.strength.detach().clone(),
-                "generator": self.generator.get_state()}
+        d = {"q": self.q.detach().clone(), "qd": self.qd.detach().clone(), "k": self.k.clone(),
+             "t": self.t.clone(), "strength": self.strength.detach().clone(),
+             "generator": self.generator.get_state()}
+        if self.randomizer is not None:
+            d["randomizer"] = self.randomizer.state_dict()
+        if self._obs_stats is not None:
+            d["obs_stats"] = self._obs_stats.state_dict()
+        return d
 
     def load_state_dict(self, d: dict) -> None:
         self.q, self.qd, self.k, self.t = d["q"].clone(), d["qd"].clone(), d["k"].clone(), d["t"].clone()
         self.strength = d["strength"].clone()
         self.generator.set_state(d["generator"])
+        if self.randomizer is not None and "randomizer" in d:
+            self.randomizer.load_state_dict(d["randomizer"])
+            if self.scale is not None:
+                self.scale = self.randomizer.scale
+        if self._obs_stats is not None and "obs_stats" in d:
+            self._obs_stats.load_state_dict(d["obs_stats"])
         self._kin = None
 
     def set_state(self, q: torch.Tensor, qd: torch.Tensor, k: torch.Tensor, strength: torch.Tensor | None = None):
@@ -167,6 +195,8 @@ class ImitationEnv:
         self.k = torch.where(mask, k0, self.k)
         self.t = torch.where(mask, torch.zeros_like(self.t), self.t)
         self._put_reference(mask, self.k)
+        if self.randomizer is not None:
+            self.randomizer.reset(mask)
 
     # ------------------------------------------------------------------------------------
     def kinematics(self) -> dict:
@@ -175,10 +205,18 @@ class ImitationEnv:
         return self._kin
 
     def observe(self) -> torch.Tensor:
-        """(W, observation_size), differentiable in the state"""
+        """(W, observation_size), differentiable in the state (training worlds with
+        ``randomize.observation_noise``: plus noise in units of each observation's running
+        standard deviation)"""
         k_next = self.k + self.cfg.frame_skip
-        return self.observer(self.q, self.qd, self.strength, self.kinematics(), self.ref(k_next),
-                             self.playback.phase(self.k))
+        obs = self.observer(self.q, self.qd, self.strength, self.kinematics(), self.ref(k_next),
+                            self.playback.phase(self.k))
+        if self._obs_stats is not None:
+            self._obs_stats.update(obs.detach())
+            std = torch.sqrt(self._obs_stats.var.to(obs.dtype) + self._obs_stats.eps)
+            noise = torch.randn(obs.shape, generator=self.generator, dtype=obs.dtype)
+            obs = obs + self.randomizer.cfg.observation_noise * std[None] * noise
+        return obs
 
     def actions_to_control(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """action (W, action_size) in [-1, 1] (clipped) -> drive targets (W, nv), strengths (W, nj)"""
@@ -195,19 +233,36 @@ class ImitationEnv:
         target = target.index_copy(1, self.driven, tg)
         return target, strength
 
-    def step(self, action: torch.Tensor, *, substates: bool = False) -> StepResult:
-        """one decision of every world (differentiable when the action or the state needs grad)"""
+    def set_scale(self, scale: torch.Tensor | None) -> None:
+        """per-world factors (W, 4) of masses, ground stiffness, ground damping and friction"""
+        if scale is not None:
+            scale = torch.as_tensor(scale, dtype=self.dtype)
+            if scale.shape != (self.worlds, 4) or not bool(torch.all(scale > 0)):
+                raise ValueError(f"scale must be positive with shape ({self.worlds}, 4), got {tuple(scale.shape)}")
+        self.scale = scale
+
+    def step(self, action: torch.Tensor, *, substates: bool = False, tau: torch.Tensor | None = None,
+             effort: bool = False) -> StepResult:
+        """one decision of every world (differentiable when the action or the state needs grad).
+
+        ``tau``: external generalized forces (a push), (W, nv) held over the decision, or with
+        ``substates`` (frame_skip, W, nv) per physics step; ``effort``: with ``substates``,
+        accumulate the drives' effort in ``sim`` (``sim.effort(W)``)."""
         target, strength = self.actions_to_control(action)
         subs = None
         if substates:
             q, qd = self.q.detach(), self.qd.detach()
             subs = []
             with torch.no_grad():
-                for _ in range(self.cfg.frame_skip):
-                    q, qd = self.sim.step_nograd(q, qd, target.detach(), strength.detach(), physics_steps=1)
+                for i in range(self.cfg.frame_skip):
+                    ti = None if tau is None else (tau[i] if tau.dim() == 3 else tau)
+                    q, qd = self.sim.step_nograd(q, qd, target.detach(), strength.detach(), physics_steps=1,
+                                                 tau=ti, scale=self.scale, effort=effort)
                     subs.append(q)
         else:
-            q, qd = self.sim.step(self.q, self.qd, target, strength)
+            if tau is None and self.randomizer is not None:
+                tau = self.randomizer.tau(self.q)
+            q, qd = self.sim.step(self.q, self.qd, target, strength, tau=tau, scale=self.scale)
         self.q, self.qd, self.strength = q, qd, strength
         self.k = self.k + self.cfg.frame_skip
         self.t = self.t + 1

@@ -21,10 +21,11 @@ from typing import Any, Mapping
 
 import yaml
 
+from ..evaluation.config import RobustnessConfig, quick_robustness
 from ..rewards.config import ConfigBase, ConfigError
 
 __all__ = ["ConfigError", "EnvConfig", "LossConfig", "PolicyConfig", "GradientConfig", "PPOConfig", "EvalConfig",
-           "ImitateConfig", "quick_config", "save_config"]
+           "RandomizeConfig", "RobustnessConfig", "ImitateConfig", "quick_config", "save_config"]
 
 
 def _positive(owner, name, v, integer=False, allow_zero=False):
@@ -38,12 +39,13 @@ def _positive(owner, name, v, integer=False, allow_zero=False):
 class EnvConfig(ConfigBase):
     """The imitation environment: control, action mapping, resets and termination."""
 
-    physics_hz: float = 75.0
-    """physics steps per second (SPEC: 75)"""
-    substeps: int = 8
-    """substeps per physics step"""
-    frame_skip: int = 5
-    """physics steps per decision (SPEC: 5, a decision at 15 Hz)"""
+    physics_hz: float | None = None
+    """physics steps per second; None: from the character's control rate (``control_rate``)"""
+    substeps: int | None = None
+    """substeps per physics step; None: about 600 substeps per second"""
+    frame_skip: int | None = None
+    """physics steps per decision; None: from the character's control rate (SPEC: 5 at 75 Hz, a
+    decision at 15 Hz; humanoid3d: 2 at 60 Hz, DeepMimic's 30 Hz)"""
     residual: bool = True
     """PD-target residual policy: drive target = reference pose + residual_scale * action
     (False: SPEC's absolute mapping of [-1, 1] to each axis' limits)"""
@@ -63,8 +65,10 @@ class EnvConfig(ConfigBase):
     (beyond the observation's clip, so the policy learns to walk back to the path)"""
     terminate_on_contact: bool = True
     """SPEC's early termination: a part other than the allowed ones touches the ground"""
-    contact_allowed: tuple[str, ...] = ("foot", "shin", "toe")
-    """name fragments of the parts that may touch the ground"""
+    contact_allowed: tuple[str, ...] | None = None
+    """name fragments of the parts that may touch the ground; None: the character's own
+    fall-contact flags (DeepMimic's ``EnableFallContact``) where it has them, else feet, shins
+    and toes by name"""
     contact_height_m: float = 0.01
     """a part touches the ground when its lowest point is below this height [m]"""
     episode_seconds: float = 20.0
@@ -83,12 +87,19 @@ class EnvConfig(ConfigBase):
 
     def __post_init__(self):
         n = type(self).__name__
-        for k in ("physics_hz", "residual_scale", "reset_pose_error_m", "reset_root_height_m", "reset_root_offset_m",
-                  "episode_seconds",
-                  "contact_height_m", "root_offset_clip_m"):
+        for k in ("residual_scale", "reset_pose_error_m", "reset_root_height_m", "reset_root_offset_m",
+                  "episode_seconds", "contact_height_m", "root_offset_clip_m"):
             _positive(n, k, getattr(self, k))
-        for k in ("substeps", "frame_skip", "sim_threads"):
-            _positive(n, k, getattr(self, k), integer=True)
+        if self.physics_hz is not None:
+            _positive(n, "physics_hz", self.physics_hz)
+        for k in ("substeps", "frame_skip"):
+            if getattr(self, k) is not None:
+                _positive(n, k, getattr(self, k), integer=True)
+        _positive(n, "sim_threads", self.sim_threads, integer=True)
+        if self.contact_allowed is not None and (isinstance(self.contact_allowed, str) or not all(
+                isinstance(x, str) and x for x in self.contact_allowed)):
+            raise ConfigError(f"{n}.contact_allowed: expected a list of name fragments or null, "
+                              f"got {self.contact_allowed!r}")
         _positive(n, "target_lookahead", self.target_lookahead, integer=True, allow_zero=True)
         if not 0.0 <= self.strength_base <= 1.0:
             raise ConfigError(f"{n}.strength_base: must be in [0, 1], got {self.strength_base!r}")
@@ -96,8 +107,42 @@ class EnvConfig(ConfigBase):
             raise ConfigError(f"{n}.dtype: expected float32 or float64, got {self.dtype!r}")
 
     @property
+    def resolved(self) -> bool:
+        return None not in (self.physics_hz, self.substeps, self.frame_skip)
+
+    @property
     def decision_seconds(self) -> float:
+        if not self.resolved:
+            raise ConfigError("EnvConfig: the control rate is not resolved yet (EnvConfig.for_character)")
         return self.frame_skip / self.physics_hz
+
+    def for_character(self, art) -> "EnvConfig":
+        """the rates a character implies where this leaves them to it (see ``control_rate``)"""
+        if self.resolved:
+            return self
+        hz, skip, sub = control_rate(art.control_hz)
+        if self.physics_hz is not None and self.frame_skip is None:
+            skip = max(1, int(round(self.physics_hz / (art.control_hz or 15.0))))
+        if self.frame_skip is not None and self.physics_hz is None:
+            hz = (art.control_hz or 15.0) * self.frame_skip
+        hz = self.physics_hz if self.physics_hz is not None else hz
+        skip = self.frame_skip if self.frame_skip is not None else skip
+        sub = self.substeps if self.substeps is not None else max(1, int(round(SUBSTEP_HZ / hz)))
+        return dataclasses.replace(self, physics_hz=float(hz), frame_skip=int(skip), substeps=int(sub))
+
+
+SUBSTEP_HZ = 600.0
+"""substeps per second the default rates aim at"""
+
+
+def control_rate(control_hz: float | None) -> tuple[float, int, int]:
+    """(physics_hz, frame_skip, substeps) for a decision rate: physics near 75 Hz with a whole
+    number of physics steps per decision, about 600 substeps per second (SPEC's 15 Hz: 75 Hz x 5,
+    8 substeps; DeepMimic's 30 Hz: 60 Hz x 2, 10 substeps)"""
+    c = 15.0 if control_hz is None else float(control_hz)
+    skip = max(1, int(round(75.0 / c)))
+    hz = c * skip
+    return hz, skip, max(1, int(round(SUBSTEP_HZ / hz)))
 
 
 @dataclass(frozen=True)
@@ -173,18 +218,26 @@ class GradientConfig(ConfigBase):
     max_minutes: float = 28.0
     """... or after this much wall time"""
     eval_every: int = 20
-    """iterations between evaluations (pose error of a looped playback)"""
+    """iterations between validations (``diffwalk.evaluation``: 16 phase starts with action noise)"""
     eval_seconds: float = 10.0
-    """simulated seconds of the periodic evaluations (the final one uses EvalConfig)"""
+    """simulated seconds of the validation rollouts (the test uses ``eval.seconds``)"""
     checkpoint_every: int = 25
     """iterations between checkpoints"""
     weight_decay: float = 0.0
     action_noise: float = 0.1
-    """standard deviation of Gaussian noise on the training worlds' actions (robustness)"""
+    """standard deviation of Gaussian noise on the training worlds' actions (robustness; the
+    residual policy's action unit is ``env.residual_scale`` rad)"""
+    ema: float = 0.0
+    """Polyak averaging of the policy's weights: after every iteration avg <- ema avg + (1 -
+    ema) weights; the average is what is validated, kept and saved (0: off)"""
+    critic: bool = False
+    """SHAC's terminal value: a critic of the loss-to-go closes every window (gamma 0.95)"""
 
     def __post_init__(self):
         n = type(self).__name__
         _positive(n, "action_noise", self.action_noise, allow_zero=True)
+        if isinstance(self.ema, bool) or not isinstance(self.ema, (int, float)) or not 0.0 <= self.ema < 1.0:
+            raise ConfigError(f"{n}.ema: must be in [0, 1), got {self.ema!r}")
         for k in ("worlds", "horizon", "max_env_steps", "eval_every", "checkpoint_every"):
             _positive(n, k, getattr(self, k), integer=True)
         for k in ("lr", "lr_final", "grad_clip", "max_minutes", "eval_seconds"):
@@ -223,18 +276,75 @@ class PPOConfig(ConfigBase):
 
 @dataclass(frozen=True)
 class EvalConfig(ConfigBase):
-    """The final evaluation: looped playback from the clip's start pose, deterministic policy,
-    no resets; the pose error is averaged over every physics step of it."""
+    """The evaluations (``diffwalk.evaluation``): validation rollouts during training, on which
+    the checkpoint is chosen, and the test rollouts that are reported (looped playback,
+    deterministic policy, no resets; errors averaged over every physics step)."""
 
     seconds: float = 20.0
-    """simulated seconds (the issue: at least 20)"""
-    fall_height_m: float = 0.5
-    """a fall: the root below this height or a disallowed part on the ground"""
+    """simulated seconds of each test rollout"""
+    starts: int = 16
+    """phase starts of the test (spread over the cycle, the first at the clip's start) and of
+    the validation (placed between the test's)"""
+    validation_noise: float = 0.05
+    """Gaussian action noise of the validation rollouts (their own seed)"""
+    fall_height_m: float | None = None
+    """a fall: the root below this height [m] (None: half its rest height) or a part that may
+    not touch the ground on it"""
+    robustness: bool = True
+    """run the robustness tests (``diffwalk evaluate``) at the end of the run"""
     preview_frames: int = 6
 
     def __post_init__(self):
-        _positive(type(self).__name__, "seconds", self.seconds)
-        _positive(type(self).__name__, "preview_frames", self.preview_frames, integer=True)
+        n = type(self).__name__
+        _positive(n, "seconds", self.seconds)
+        _positive(n, "preview_frames", self.preview_frames, integer=True)
+        _positive(n, "starts", self.starts, integer=True)
+        _positive(n, "validation_noise", self.validation_noise, allow_zero=True)
+        if self.fall_height_m is not None:
+            _positive(n, "fall_height_m", self.fall_height_m)
+
+
+@dataclass(frozen=True)
+class RandomizeConfig(ConfigBase):
+    """Domain randomisation of the training worlds (both methods): pushes, observation noise,
+    and per-world factors of the model drawn at every episode start. Off where 0 / [1, 1]."""
+
+    push_rate: float = 0.0
+    """pushes per second of simulated time per world (Poisson)"""
+    push_max_n_per_kg: float = 0.0
+    """largest push force per kg of the character [N/kg]; a push's force is uniform in [0, it]
+    in a random horizontal direction"""
+    push_seconds: float = 0.2
+    observation_noise: float = 0.0
+    """Gaussian noise on the training worlds' observations, in each one's standard deviation"""
+    mass: tuple[float, float] = (1.0, 1.0)
+    """range of the factor of every body's mass (uniform)"""
+    contact_stiffness: tuple[float, float] = (1.0, 1.0)
+    """range of the ground stiffness factor (log-uniform)"""
+    contact_damping: tuple[float, float] = (1.0, 1.0)
+    """range of the ground damping factor (log-uniform)"""
+    friction: tuple[float, float] = (1.0, 1.0)
+    """range of the friction factor (uniform)"""
+
+    def __post_init__(self):
+        n = type(self).__name__
+        for k in ("push_rate", "push_max_n_per_kg", "observation_noise"):
+            _positive(n, k, getattr(self, k), allow_zero=True)
+        _positive(n, "push_seconds", self.push_seconds)
+        for k in ("mass", "contact_stiffness", "contact_damping", "friction"):
+            v = getattr(self, k)
+            if not (isinstance(v, tuple) and len(v) == 2 and all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in v) and v[0] <= v[1]):
+                raise ConfigError(f"{n}.{k}: expected [low, high] with 0 < low <= high, got {v!r}")
+
+    @property
+    def scales(self) -> bool:
+        return any(tuple(getattr(self, k)) != (1.0, 1.0) for k in ("mass", "contact_stiffness", "contact_damping",
+                                                                      "friction"))
+
+    @property
+    def pushes(self) -> bool:
+        return self.push_rate > 0 and self.push_max_n_per_kg > 0
 
 
 @dataclass(frozen=True)
@@ -243,6 +353,10 @@ class ImitateConfig(ConfigBase):
 
     clip: str = "mocap/walk.bvh"
     character: str = "walker"
+    strength: str = "auto"
+    """the character's drive gains and torque limits: a preset of its file (walker, ybot:
+    ``human``, ``thesis``), ``file`` (as its file writes them; humanoid3d: DeepMimic's), or
+    ``auto`` (``human`` where the character has it, else ``file``)"""
     method: str = "gradient"
     """gradient, ppo or both"""
     seed: int = 0
@@ -254,9 +368,13 @@ class ImitateConfig(ConfigBase):
     gradient: GradientConfig = field(default_factory=GradientConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
+    robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
 
     def __post_init__(self):
         n = type(self).__name__
+        if not isinstance(self.strength, str) or not self.strength:
+            raise ConfigError(f"{n}.strength: expected a preset name, got {self.strength!r}")
         if self.method not in ("gradient", "ppo", "both"):
             raise ConfigError(f"{n}.method: expected gradient, ppo or both, got {self.method!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
@@ -307,7 +425,7 @@ def quick_config(cfg: ImitateConfig) -> ImitateConfig:
         "ppo.worlds": 16, "ppo.n_steps": 16, "ppo.batch_size": 128, "ppo.n_epochs": 2, "ppo.max_env_steps": 4_096,
         "ppo.max_minutes": 1.0, "ppo.eval_every_steps": 2_048,
         "eval.seconds": 20.0,
-    })
+    }).replace(robustness=quick_robustness(cfg.robustness))
 
 
 def save_config(cfg: ImitateConfig, out_dir: str | os.PathLike) -> None:

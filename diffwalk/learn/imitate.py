@@ -2,34 +2,39 @@
 
     diffwalk imitate mocap/walk.bvh                       # gradient method, default budget
     diffwalk imitate mocap/walk.bvh --quick               # a small run (< 5 min) with every output
+    diffwalk imitate humanoid3d_walk.txt --character humanoid3d
     diffwalk imitate mocap/walk.bvh --method both         # gradient and the PPO baseline, side by side
     diffwalk imitate mocap/walk.bvh --out runs/w --resume # continue an interrupted run
 
-The clip is retargeted to the character (``diffwalk.motion.retarget``), looped with a blended
-seam at the physics rate (:mod:`diffwalk.learn.playback`), and a torch MLP policy is trained to
-track it: ``--method gradient`` with analytic gradients through the Warp simulator
+The clip is converted to the character (directly when it is on the character's own skeleton,
+else retargeted by ``diffwalk.motion.retarget``), looped with a blended seam at the physics
+rate (:mod:`diffwalk.learn.playback`), and a torch MLP policy is trained to track it:
+``--method gradient`` with analytic gradients through the Warp simulator
 (:mod:`diffwalk.learn.train`), ``--method ppo`` with stable-baselines3's PPO on the same
 simulator, observations, actions and rewards (:mod:`diffwalk.learn.ppo`), ``both`` runs both in
 one run and plots their learning curves together. One environment step = one policy decision
-of one world (5 physics steps at 75 Hz).
+of one world. The character's drives are its ``--strength`` preset (default ``auto``: human
+strength where the character has such a preset).
+
+The policy kept is the one with the best *validation* (``diffwalk.evaluation``: 16 phase
+starts between the test's, with action noise); what is reported comes from separate *test*
+rollouts (16 phase starts, the first at the clip's start, 20 s, no noise) and the robustness
+tests of ``diffwalk evaluate``.
 
 The run directory (``--out``, default ``runs/imitate-<time>``; an existing non-empty one is
 refused unless ``--overwrite`` or ``--resume``):
 
 - ``config.yaml``, ``config.json``: the resolved configuration
-- ``reference.npz``: the retargeted reference (``diffwalk.motion.reference.Reference``)
-- ``policy.pt``: the policy's ``state_dict`` (``torch.load(..., weights_only=True)``), the one
-  with the best periodic evaluation (most of 16 phase starts without a fall, then the longest
-  without a fall from the start pose, then the lowest pose error); ``policy_last.pt``: the
-  last iterate; with PPO
-  ``ppo_policy.pt`` (weights and observation statistics) and ``ppo_checkpoint.zip`` (SB3)
+- ``reference.npz``: the reference (``diffwalk.motion.reference.Reference``)
+- ``policy.pt``: the policy's ``state_dict`` (``torch.load(..., weights_only=True)``) with the
+  best validation; ``policy_last.pt``: the last iterate; with PPO ``ppo_policy.pt`` (weights and
+  observation statistics) and ``ppo_checkpoint.zip`` (SB3)
 - ``checkpoint.pt``: training state for ``--resume``
-- ``metrics.json``: ``eval/pose_error_m``, ``eval/deepmimic_reward``,
-  ``eval/seconds_without_fall`` over a looped playback of ``eval.seconds`` (20 s) from the
-  start pose, ``time/env_steps``, ``time/wall_seconds``, per method and compared; also
-  ``eval/starts_without_fall``: the share of 16 playbacks from phases spread over the cycle
-  that run as long without falling (a robustness check)
-- ``motion.bvh``: the simulated motion on the character's skeleton (opens in Blender)
+- ``metrics.json``: per method the test (posture, global path, effort: mean and worst over
+  the starts), the validations (the best, the last five), steps and time; the robustness tests;
+  headline ``test/...`` keys; ``evaluation.json``, ``evaluation.md``, ``evaluation.png``: the
+  robustness tests (also written by ``diffwalk evaluate RUN``)
+- ``motion.bvh``: the simulated motion from the clip's start on the character's skeleton
 - ``learning_curve.png`` (both methods in one plot with ``--method both``),
   ``per_joint_error.png``, ``preview.png`` (the character beside the reference in grey),
   ``history.csv``
@@ -40,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import math
 import os
 import sys
@@ -53,12 +59,16 @@ from ..errors import UsageError
 from ..rundir import jsonable, make_run_dir, write_json
 from .config import ConfigError, ImitateConfig, quick_config, save_config
 
-ENV_STEP = "one policy decision of one world: 5 physics steps at 75 Hz (1/15 s simulated), 40 substeps"
+ENV_STEP = "one policy decision of one world (frame_skip physics steps of the control rate)"
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("clip", help="motion clip (BVH, DeepMimic .txt) or a reference .npz")
-    parser.add_argument("--character", default=None, help="built-in name or character file (default walker)")
+    parser.add_argument("--character", default=None,
+                        help="built-in name (walker, ybot, humanoid3d) or a character file (default walker)")
+    parser.add_argument("--strength", default=None,
+                        help="drive gains and torque limits: a preset of the character (walker, ybot: human, "
+                             "thesis), file (as written) or auto (default: human where the character has it)")
     parser.add_argument("--method", choices=("gradient", "ppo", "both"), default=None,
                         help="gradient (default): analytic gradients through the simulator; ppo: the PPO "
                              "baseline; both: both in one run, compared")
@@ -66,12 +76,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default=None, help="run directory (default runs/imitate-<time>)")
     parser.add_argument("--overwrite", action="store_true", help="replace files in an existing --out")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=None, help="random seed of training (default 0)")
     parser.add_argument("--steps", type=int, default=None, help="environment-step budget of each method")
     parser.add_argument("--minutes", type=float, default=None, help="wall-time budget of each method")
     parser.add_argument("--config", default=None, help="a YAML configuration file (see config.yaml of a run)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a configuration value, e.g. --set gradient.lr=3e-4 (repeatable)")
+    parser.add_argument("--no-robustness", action="store_true", help="skip the robustness tests at the end")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -87,12 +98,9 @@ def _parse_value(v: str):
 def resolve_config(args) -> ImitateConfig:
     cfg = ImitateConfig.load(args.config) if args.config else ImitateConfig()
     ch = {"clip": str(args.clip)}
-    if args.character is not None:
-        ch["character"] = args.character
-    if args.method is not None:
-        ch["method"] = args.method
-    if args.seed is not None:
-        ch["seed"] = args.seed
+    for key in ("character", "strength", "method", "seed"):
+        if getattr(args, key, None) is not None:
+            ch[key] = getattr(args, key)
     cfg = cfg.override(ch)
     if args.quick:
         cfg = quick_config(cfg)
@@ -103,6 +111,8 @@ def resolve_config(args) -> ImitateConfig:
     if args.minutes is not None:
         over["gradient.max_minutes"] = args.minutes
         over["ppo.max_minutes"] = args.minutes
+    if getattr(args, "no_robustness", False):
+        over["eval.robustness"] = False
     for kv in args.set:
         if "=" not in kv:
             raise UsageError(f"--set {kv!r}: expected KEY=VALUE")
@@ -126,21 +136,25 @@ class _Writer:
 
         self.tb = SummaryWriter(log_dir=str(out / "tensorboard" / method))
         self.method = method
-        self.bar = tqdm(total=total, initial=initial, unit="step", unit_scale=True, desc=method,
+        self.total = total
+        self.bar = tqdm(total=total, initial=min(initial, total), unit="step", unit_scale=True, desc=method,
                         disable=not progress, dynamic_ncols=True, file=sys.stderr)
-        self.last = initial
-        self.eval = float("nan")
+        self.last = min(initial, total)
+        self.val = None
 
     def __call__(self, step: int, m: dict) -> None:
         for k, v in m.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)):
                 self.tb.add_scalar(k, float(v), step)
-        if "eval/pose_error_m" in m:
-            self.eval = m["eval/pose_error_m"]
+        if "val/pose_error_m" in m:
+            self.val = m
+        step = min(step, self.total)
         self.bar.update(max(step - self.last, 0))
         self.last = step
-        post = {"pose_err": f"{m.get('train/pose_error_m', float('nan')):.3f}m",
-                "eval": f"{self.eval:.3f}m"}
+        post = {"train_err": f"{m.get('train/pose_error_m', float('nan')):.3f}m"}
+        if self.val is not None:  # the latest validation: starts that walk, their pose error
+            post["val"] = (f"{self.val['val/starts_without_fall'] * 100:.0f}% walk, "
+                           f"{self.val['val/pose_error_m']:.3f}m")
         if "train/grad_norm" in m:
             post["grad"] = f"{m['train/grad_norm']:.2g}"
         self.bar.set_postfix(post, refresh=False)
@@ -164,23 +178,34 @@ def _write_history(out: Path, histories: dict[str, list[dict]]) -> None:
 
 
 def _eval_schedule(it: int, every: int) -> bool:
-    """evaluate every ``every`` iterations, five times as often during the first 4 * every"""
+    """validate every ``every`` iterations, five times as often during the first 4 * every"""
     dense = max(every // 5, 1)
     return it % every == 0 or (it <= 4 * every and it % dense == 0)
 
 
-def _better(a: dict, b: dict | None) -> bool:
-    """evaluation a is better than b: more phase starts without a fall, then longer without
-    falling from the start pose, then a lower pose error"""
-    if b is None:
-        return True
-    for k in ("eval/starts_without_fall", "eval/seconds_without_fall"):
-        if a.get(k, 0.0) != b.get(k, 0.0):
-            return a.get(k, 0.0) > b.get(k, 0.0)
-    return a["eval/pose_error_m"] < b["eval/pose_error_m"]
-
-
 # ------------------------------------------------------------------------------------------
+
+
+def _resume_config(args) -> tuple[ImitateConfig, Path]:
+    if args.out is None:
+        raise UsageError("--resume needs --out (the run directory to continue)")
+    out = Path(args.out)
+    if not (out / "config.json").is_file():
+        raise UsageError(f"{out}: no config.json: not a diffwalk imitate run directory")
+    if not ((out / "checkpoint.pt").is_file() or (out / "ppo_checkpoint.zip").is_file()):
+        raise UsageError(f"{out}: no checkpoint.pt or ppo_checkpoint.zip to resume from")
+    import json
+
+    try:
+        cfg = ImitateConfig.from_dict(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
+    except ConfigError as e:
+        raise UsageError(str(e)) from None
+    over = {}
+    if args.steps is not None:
+        over.update({"gradient.max_env_steps": args.steps, "ppo.max_env_steps": args.steps})
+    if args.minutes is not None:
+        over.update({"gradient.max_minutes": args.minutes, "ppo.max_minutes": args.minutes})
+    return (cfg.override(over) if over else cfg), out
 
 
 def run(args) -> int:
@@ -188,26 +213,13 @@ def run(args) -> int:
 
     wp.config.log_level = wp.LOG_WARNING
     t_run = time.perf_counter()
-    if args.resume:
-        if args.out is None:
-            raise UsageError("--resume needs --out (the run directory to continue)")
-        out = Path(args.out)
-        if not (out / "config.json").is_file():
-            raise UsageError(f"{out}: no config.json: not a diffwalk imitate run directory")
-        if not ((out / "checkpoint.pt").is_file() or (out / "ppo_checkpoint.zip").is_file()):
-            raise UsageError(f"{out}: no checkpoint.pt or ppo_checkpoint.zip to resume from")
-        import json
+    from ..character import load_character
+    from ..motion.reference import Reference
+    from .playback import make_playback
+    from .reference import load_reference
 
-        try:
-            cfg = ImitateConfig.from_dict(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
-        except ConfigError as e:
-            raise UsageError(str(e)) from None
-        over = {}
-        if args.steps is not None:
-            over.update({"gradient.max_env_steps": args.steps, "ppo.max_env_steps": args.steps})
-        if args.minutes is not None:
-            over.update({"gradient.max_minutes": args.minutes, "ppo.max_minutes": args.minutes})
-        cfg = cfg.override(over) if over else cfg
+    if args.resume:
+        cfg, out = _resume_config(args)
     else:
         try:
             cfg = resolve_config(args)
@@ -215,23 +227,21 @@ def run(args) -> int:
             raise UsageError(str(e)) from None
         if not Path(cfg.clip).is_file():
             raise FileNotFoundError(f"{cfg.clip}: no such file")
-        out = make_run_dir(args.out, "imitate", args.overwrite)
+        out = None
+    art = load_character(cfg.character).with_strength(cfg.strength)
+    cfg = dataclasses.replace(cfg, env=cfg.env.for_character(art))
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2**32))
-    from ..character import load_character
-    from ..motion.reference import Reference
-    from .reference import load_reference
-    from .playback import make_playback
-
-    art = load_character(cfg.character)
     if args.resume and (out / "reference.npz").is_file():
         ref, retargeter = Reference.load(out / "reference.npz"), "reference.npz of the run"
     else:
         t0 = time.perf_counter()
-        ref, retargeter = load_reference(cfg.clip, art)
-        print(f"retargeted {cfg.clip} to {art.name} with {retargeter} in {time.perf_counter() - t0:.1f} s "
-              f"({ref.frame_count} frames at {ref.fps:g} fps)", file=sys.stderr)
+        ref, retargeter = load_reference(cfg.clip, art)  # bad clips fail before a run directory exists
+        print(f"converted {cfg.clip} to {art.name} ({retargeter}) in {time.perf_counter() - t0:.1f} s "
+              f"({ref.frame_count} frames at {ref.fps:g} fps); drives: {art.strength}", file=sys.stderr)
+    if out is None:
+        out = make_run_dir(args.out, "imitate", args.overwrite)
         ref.save(out / "reference.npz")
     save_config(cfg, out)
     pb = make_playback(ref, art, hz=cfg.env.physics_hz)
@@ -247,41 +257,28 @@ def run(args) -> int:
         else:
             results[method] = _run_ppo(cfg, art, pb, out, args.resume, progress)
         histories[method] = results[method]["history"]
-    _finish(cfg, art, pb, ref, retargeter, out, results, histories, time.perf_counter() - t_run)
+    _finish(cfg, art, pb, ref, retargeter, out, results, histories, t_run, progress)
     return 0
 
 
-def _periodic_eval(cfg: ImitateConfig, art, pb):
-    """the periodic evaluation of both methods: the looped playback from the start pose and the
-    16 phase starts, each ``gradient.eval_seconds`` long"""
-    from ..envs.imitation import ImitationEnv
-    from .evaluate import evaluate, robustness
+def _validator(cfg: ImitateConfig, art, pb):
+    from ..evaluation.evaluate import Validator
 
-    env = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=1, seed=0, sim_threads=1)
-    env16 = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=16, seed=0)
-
-    def fn(policy):
-        m, _ = evaluate(policy, art, pb, cfg.env, cfg.eval, seconds=cfg.gradient.eval_seconds, env=env)
-        m.update(robustness(policy, art, pb, cfg.env, cfg.eval, seconds=cfg.gradient.eval_seconds, env=env16))
-        return {k: v for k, v in m.items() if k not in ("eval/fell", "eval/starts")}
-
-    class _Envs:
-        def close(self):
-            env.close()
-            env16.close()
-
-    return fn, _Envs()
+    return Validator(art, pb, cfg.env, cfg.loss, cfg.eval, seconds=cfg.gradient.eval_seconds,
+                     starts=cfg.eval.starts)
 
 
 def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, progress: bool) -> dict:
     from ..envs.imitation import ImitationEnv
-    from .policy import MLPPolicy
+    from ..evaluation.evaluate import better
+    from .policy import Critic, MLPPolicy
     from .train import train
 
     g = cfg.gradient
-    env = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=g.worlds, seed=cfg.seed)
+    env = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=g.worlds, seed=cfg.seed, randomize=cfg.randomize)
     policy = MLPPolicy(env.observation_size, env.action_size, cfg.policy)
-    eval_fn, eval_env = _periodic_eval(cfg, art, pb)
+    critic = Critic(env.observation_size, cfg.policy) if g.critic else None
+    validate = _validator(cfg, art, pb)
     best = {"metrics": None, "policy": None}
     resume = None
     if ckpt is not None and "gradient" in ckpt:
@@ -296,8 +293,8 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
         counter["it"] += 1
         if not _eval_schedule(counter["it"], g.eval_every):
             return {}
-        m = eval_fn(p)
-        if _better(m, best["metrics"]):
+        m = validate(p)
+        if better(m, best["metrics"]):
             best["metrics"] = dict(m)
             best["policy"] = copy.deepcopy(p.state_dict())
         return m
@@ -314,27 +311,31 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     state = train(env, policy=policy, horizon=g.horizon, lr=g.lr, lr_final=g.lr_final, grad_clip=g.grad_clip,
                   weight_decay=g.weight_decay, max_env_steps=g.max_env_steps, max_minutes=g.max_minutes,
                   progress_fn=writer, eval_fn=maybe_eval, eval_every=1, checkpoint_fn=save,
-                  checkpoint_every=g.checkpoint_every, resume=resume,
+                  checkpoint_every=g.checkpoint_every, resume=resume, action_noise=g.action_noise,
+                  seed=cfg.seed, critic=critic, ema=g.ema,
                   log=lambda s: writer.bar.write(s, file=sys.stderr))
     writer.close()
     train_seconds = time.perf_counter() - t0
-    # the final policy: the best periodic evaluation (a last evaluation of the last iterate first)
-    m_last = eval_fn(policy)
-    if _better(m_last, best["metrics"]):
-        best["metrics"], best["policy"] = dict(m_last), copy.deepcopy(policy.state_dict())
+    # the last iterate (or its average) is a candidate too
+    last_sd = state["ema_policy"] if state.get("ema_policy") is not None else policy.state_dict()
+    last_policy = MLPPolicy(env.observation_size, env.action_size, cfg.policy)
+    last_policy.load_state_dict(last_sd)
+    m_last = validate(last_policy)
+    if better(m_last, best["metrics"]):
+        best["metrics"], best["policy"] = dict(m_last), copy.deepcopy(last_sd)
     blob = _existing_ckpt(out) or {}
     blob["gradient"] = {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"], "done": True}
     _atomic_torch_save(blob, out / "checkpoint.pt")
-    _atomic_torch_save(policy.state_dict(), out / "policy_last.pt")
+    _atomic_torch_save(last_sd, out / "policy_last.pt")
     _atomic_torch_save(best["policy"], out / "policy.pt")
-    last_policy = MLPPolicy(env.observation_size, env.action_size, cfg.policy)
-    last_policy.load_state_dict(policy.state_dict())
     policy.load_state_dict(best["policy"])
+    policy.eval()
     env.close()
-    eval_env.close()
-    return {"policy": policy, "last_policy": last_policy, "history": state["history"],
+    validate.close()
+    return {"policy": policy, "last_policy": last_policy, "history": state["history"], "best_validation": best["metrics"],
             "env_steps": int(state["env_steps"]), "train_wall_seconds": float(state["wall_seconds"]),
-            "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds}
+            "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds,
+            "pushes": getattr(env.randomizer, "pushes", 0)}
 
 
 def _existing_ckpt(out: Path):
@@ -345,12 +346,21 @@ def _existing_ckpt(out: Path):
 def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: bool) -> dict:
     from ..envs.imitation import ImitationEnv
     from ..envs.vec_env import ImitationVectorEnv
+    from ..evaluation.evaluate import better
     from .ppo import ppo_state_dict, save_ppo_checkpoint, train_ppo
 
     p = cfg.ppo
-    env = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=p.worlds, seed=cfg.seed + 1)
+    env = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=p.worlds, seed=cfg.seed + 1, randomize=cfg.randomize)
     venv = ImitationVectorEnv(env)
-    eval_fn, eval_env = _periodic_eval(cfg, art, pb)
+    validate = _validator(cfg, art, pb)
+    best = {"metrics": None}
+
+    def eval_fn(policy_fn):
+        m = validate(policy_fn)
+        if better(m, best["metrics"]):
+            best["metrics"] = dict(m)
+        return m
+
     ck = out / "ppo_checkpoint.zip"
     res_path = ck if (resume and ck.is_file()) else None
     writer = _Writer(out, "ppo", p.max_env_steps, progress)
@@ -360,63 +370,102 @@ def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: boo
     save_ppo_checkpoint(outp, ck)
     _atomic_torch_save(ppo_state_dict(outp["model"], outp["norm"]), out / "ppo_policy.pt")
     venv.close()
-    eval_env.close()
+    validate.close()
+    # PPO's last policy is the one evaluated (SB3 keeps no copies of earlier ones)
     return {"policy": outp["policy_fn"], "history": outp["history"], "env_steps": int(outp["env_steps"]),
-            "train_wall_seconds": float(outp["wall_seconds"])}
+            "train_wall_seconds": float(outp["wall_seconds"]), "best_validation": best["metrics"]}
+
+
+def _validation_summary(history: list[dict], best: dict | None) -> dict:
+    vals = [m for m in history if "val/score" in m]
+    last5 = vals[-5:]
+    return {"count": len(vals), "best": best,
+            "last5": [{k: m[k] for k in ("time/env_steps", "val/starts_without_fall", "val/pose_error_m",
+                                         "val/root_error_mean_m")} for m in last5],
+            "last5_all_pass": bool(len(last5) == 5 and all(m["val/starts_without_fall"] >= 1.0 for m in last5)),
+            "passed_fraction": float(np.mean([m["val/starts_without_fall"] >= 1.0 for m in vals])) if vals else None}
+
+
+def _headline(test: dict) -> dict:
+    """the flat ``test/...`` keys of metrics.json"""
+    return {
+        "test/pose_error_m": test["pose_error_m"]["mean"], "test/pose_error_worst_m": test["pose_error_m"]["worst"],
+        "test/pose_error_raw_m": test["pose_error_raw_m"]["mean"],
+        "test/root_error_mean_m": test["root_error_mean_m"]["mean"],
+        "test/root_error_worst_m": test["root_error_mean_m"]["worst"],
+        "test/starts_without_fall": test["worlds_without_fall"], "test/starts": test["worlds"],
+        "test/seconds_without_fall_worst": test["seconds_without_fall"]["worst"], "test/seconds": test["seconds"],
+        "test/heading_error_mean_deg": test["heading_error_mean_deg"]["mean"],
+        "test/hip_peak_Nm_per_kg": test.get("hip_peak_Nm_per_kg"),
+        "test/cost_of_transport": None if test.get("cost_of_transport") is None else test["cost_of_transport"]["mean"],
+    }
 
 
 def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, results: dict, histories: dict,
-            run_seconds: float) -> None:
+            t_run: float, progress: bool) -> None:
+    from ..evaluation.evaluate import robustness, test_rollouts
+    from ..evaluation.report import write_evaluation
     from ..motion.bvh import write_bvh
     from ..sim.export import clip_from_trajectory
-    from .evaluate import evaluate, robustness
     from .plots import learning_curves, per_joint_error, preview
     from .ppo import steps_to_reach
 
     primary = "gradient" if "gradient" in results else "ppo"
-    summary: dict = {"clip": cfg.clip, "character": art.name, "method": cfg.method, "seed": cfg.seed,
-                     "env_step": ENV_STEP, "retargeter": retargeter,
+    summary: dict = {"clip": cfg.clip, "character": art.name, "strength": art.strength, "method": cfg.method,
+                     "seed": cfg.seed, "env_step": ENV_STEP,
+                     "control": {"physics_hz": cfg.env.physics_hz, "frame_skip": cfg.env.frame_skip,
+                                 "substeps": cfg.env.substeps, "decision_hz": 1.0 / cfg.env.decision_seconds},
+                     "retargeter": retargeter,
                      "reference": {"frames_per_cycle": pb.frames, "hz": pb.hz, "period_s": pb.period,
                                    "loop": bool(ref.loop), "source": ref.source,
                                    "cycle_frames": list(pb.cycle), "fps": ref.fps,
                                    "retarget": {k: v for k, v in ref.info.items()
                                                 if k in ("keypoint_error_m", "foot_skate_m", "penetration_m",
-                                                         "scale", "marker_error_mean_m")}}}
+                                                         "scale", "marker_error_mean_m", "convention")}}}
     trajs = {}
+    say = (lambda s: print(s, file=sys.stderr)) if progress else None
     for method, r in results.items():
-        m, traj = evaluate(r["policy"], art, pb, cfg.env, cfg.eval)
+        if say:
+            say(f"{method}: test rollouts ({cfg.eval.starts} starts x {cfg.eval.seconds:g} s)")
+        test, traj = test_rollouts(r["policy"], art, pb, cfg.env, cfg.loss, cfg.eval)
         trajs[method] = traj
-        m.update(robustness(r["policy"], art, pb, cfg.env, cfg.eval))
-        sec = {**m, "time/env_steps": r["env_steps"], "time/wall_seconds": r["train_wall_seconds"],
+        sec = {"test": test, "validation": _validation_summary(r["history"], r.get("best_validation")),
+               "time/env_steps": r["env_steps"], "time/wall_seconds": r["train_wall_seconds"],
                "time/env_steps_per_second": r["env_steps"] / max(r["train_wall_seconds"], 1e-9),
                "steps_to_pose_error_0.15m": steps_to_reach(r["history"], 0.15),
-               "steps_to_pose_error_0.05m": steps_to_reach(r["history"], 0.05)}
+               "steps_to_pose_error_0.05m": steps_to_reach(r["history"], 0.05), **_headline(test)}
         if "last_policy" in r:
-            ml, _ = evaluate(r["last_policy"], art, pb, cfg.env, cfg.eval)
-            sec["last_iterate"] = ml
+            last, _ = test_rollouts(r["last_policy"], art, pb, cfg.env, cfg.loss, cfg.eval)
+            sec["last_iterate"] = _headline(last)
             sec["skipped_batches"] = r["skipped_batches"]
+            sec["training_pushes"] = r.get("pushes", 0)
         summary[method] = sec
-    for k in ("eval/pose_error_m", "eval/deepmimic_reward", "eval/seconds_without_fall", "eval/seconds",
-              "time/env_steps", "time/wall_seconds"):
-        summary[k] = summary[primary][k]
-    summary["time/run_wall_seconds"] = run_seconds + 0.0
-    if len(results) == 2:
-        g = summary["gradient"]["steps_to_pose_error_0.15m"]
-        pp = summary["ppo"]["steps_to_pose_error_0.15m"]
-        comp = {"steps_to_0.15m": {"gradient": g, "ppo": pp}}
-        if g is not None and pp is not None:
-            comp["ppo_over_gradient"] = pp / g
-        elif g is not None:
-            comp["ppo_over_gradient_at_least"] = summary["ppo"]["time/env_steps"] / g
-            comp["note"] = "PPO did not reach 0.15 m within its budget: the ratio is a lower bound"
-        summary["comparison"] = comp
     pm = summary[primary]
-    summary["targets"] = {
-        "pose_error_le_0.05m": pm["eval/pose_error_m"] <= 0.05,
-        "20s_without_fall": pm["eval/seconds_without_fall"] >= 20.0 - 1e-9 and cfg.eval.seconds >= 20.0,
-        "env_steps_le_2M": pm["time/env_steps"] <= 2_000_000,
-        "wall_le_30min": pm["time/wall_seconds"] <= 1800.0,
-    }
+    for k in list(_headline(pm["test"])) + ["time/env_steps", "time/wall_seconds"]:
+        summary[k] = pm[k]
+    if cfg.eval.robustness:
+        t0 = time.perf_counter()
+        rob = robustness(results[primary]["policy"], art, pb, cfg.env, cfg.loss, cfg.eval, cfg.robustness,
+                         progress=say)
+        summary["robustness"] = rob
+        summary["time/robustness_seconds"] = time.perf_counter() - t0
+        write_evaluation(out, {"run": str(out), "method": primary, "character": art.name, "strength": art.strength,
+                               "clip": cfg.clip, "test": pm["test"], "robustness": rob, "config": cfg.robustness},
+                         art)
+    if len(results) == 2:
+        comp = {}
+        for lvl in ("0.15m", "0.05m"):
+            g = summary["gradient"][f"steps_to_pose_error_{lvl}"]
+            pp = summary["ppo"][f"steps_to_pose_error_{lvl}"]
+            c = {"gradient": g, "ppo": pp}
+            if g is not None and pp is not None:
+                c["ppo_over_gradient"] = pp / g
+            elif g is not None:
+                c["ppo_over_gradient_at_least"] = summary["ppo"]["time/env_steps"] / g
+                c["note"] = "PPO did not reach it within its budget: the ratio is a lower bound"
+            comp[f"steps_to_{lvl}"] = c
+        summary["comparison"] = comp
+    summary["targets"] = _targets(summary, primary, cfg)
     # files
     for method, traj in trajs.items():
         name = "motion.bvh" if method == primary else f"{method}_motion.bvh"
@@ -426,15 +475,30 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
     preview(art, t["q"], t["q_ref"], out / "preview.png", frames=cfg.eval.preview_frames, hz=cfg.env.physics_hz,
             seconds=min(cfg.eval.seconds, 2 * pb.period))
     per_joint_error(art, t["body_error_by_phase"], out / "per_joint_error.png",
-                    title=f"{art.name} imitating {Path(cfg.clip).name} ({primary}): "
-                          f"pose error {summary['eval/pose_error_m']:.3f} m over {cfg.eval.seconds:g} s")
+                    title=f"{art.name} imitating {Path(cfg.clip).name} ({primary}): test pose error "
+                          f"{summary['test/pose_error_m']:.3f} m (mean of {cfg.eval.starts} starts, "
+                          f"{cfg.eval.seconds:g} s)")
     learning_curves(histories, out / "learning_curve.png",
-                    title=f"{art.name} imitating {Path(cfg.clip).name}: pose error (env step = one decision of one world)")
+                    title=f"{art.name} imitating {Path(cfg.clip).name}: validation (16 starts, action noise "
+                          f"{cfg.eval.validation_noise:g}) during training")
     _write_history(out, histories)
+    summary["time/run_wall_seconds"] = time.perf_counter() - t_run
     write_json(out / "metrics.json", jsonable(summary))
-    print(f"{out}: pose error {summary['eval/pose_error_m']:.4f} m, DeepMimic reward "
-          f"{summary['eval/deepmimic_reward']:.3f}, {summary['eval/seconds_without_fall']:.1f} s of "
-          f"{summary['eval/seconds']:.0f} s without falling, {summary['time/env_steps']} env steps, "
-          f"{summary['time/wall_seconds'] / 60:.1f} min ({primary})")
-    if "comparison" in summary:
-        print(f"steps to 0.15 m: {summary['comparison']['steps_to_0.15m']}")
+    print(f"{out}: test pose error {summary['test/pose_error_m']:.4f} m (worst start "
+          f"{summary['test/pose_error_worst_m']:.4f} m), root error {summary['test/root_error_mean_m']:.3f} m, "
+          f"{summary['test/starts_without_fall']}/{summary['test/starts']} starts {cfg.eval.seconds:g} s without "
+          f"a fall, {summary['time/env_steps']} env steps, {summary['time/wall_seconds'] / 60:.1f} min ({primary})")
+    if cfg.eval.robustness and "robustness" in summary:
+        print(f"{out}: robustness in evaluation.md", file=sys.stderr)
+
+
+def _targets(summary: dict, primary: str, cfg: ImitateConfig) -> dict:
+    pm = summary[primary]
+    t = {"pose_error_le_0.03m": pm["test/pose_error_m"] <= 0.03,
+         "root_error_le_0.15m": pm["test/root_error_mean_m"] <= 0.15,
+         "all_starts_without_fall": pm["test/starts_without_fall"] == pm["test/starts"] and cfg.eval.seconds >= 20.0,
+         "last5_validations_pass": pm["validation"]["last5_all_pass"],
+         "env_steps_le_2M": pm["time/env_steps"] <= 2_000_000}
+    if pm.get("test/hip_peak_Nm_per_kg") is not None:
+        t["hip_peak_le_3Nm_per_kg"] = pm["test/hip_peak_Nm_per_kg"] <= 3.0
+    return t

@@ -65,8 +65,10 @@ class Observer:
     """Kinematics, contacts and observations of one character (see the module docstring)."""
 
     def __init__(self, art: Articulation, dtype=torch.float32, contact_height_m: float = 0.01,
-                 contact_allowed: tuple[str, ...] = ("foot", "shin", "toe"), root_offset_clip_m: float = 0.5):
-        """``root_offset_clip_m`` 0: the offset to the reference's root is observed as zero"""
+                 contact_allowed: tuple[str, ...] | None = None, root_offset_clip_m: float = 0.5):
+        """``contact_allowed``: name fragments of the parts that may touch the ground (None: the
+        character's fall-contact flags, else feet, shins and toes); ``root_offset_clip_m`` 0:
+        the offset to the reference's root is observed as zero"""
         self.art = art
         self.dtype = dtype
         self.kin = LevelKinematics(art, dtype=dtype)
@@ -77,7 +79,10 @@ class Observer:
         self.contact_height_m = contact_height_m
         self.parent = torch.as_tensor(np.array(art.body_parent), dtype=torch.long)
         self.joint_body = torch.as_tensor(np.array(art.joint_body), dtype=torch.long)
-        self.allowed = torch.tensor([any(f in n for f in contact_allowed) for n in art.body_names])
+        if contact_allowed is None:
+            self.allowed = torch.as_tensor(~art.fall_contact_mask())
+        else:
+            self.allowed = torch.tensor([any(f in n for f in contact_allowed) for n in art.body_names])
         self.mass = torch.tensor(np.asarray(art.body_mass), dtype=dtype)
         self.root_offset_clip_m = root_offset_clip_m
         self.size = observation_size(art)

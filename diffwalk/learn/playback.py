@@ -123,6 +123,9 @@ class Playback:
     source: str = ""
     cycle: tuple[int, int] = (0, 0)
     """first and last frame of the reference that make the cycle"""
+    raw_body_pos: torch.Tensor | None = None
+    """(N, nb, 3) body frame origins of the cycle as the reference has it, before the seam is
+    blended (for the pose error against the retargeted clip itself)"""
 
     @property
     def frames(self) -> int:
@@ -145,10 +148,13 @@ class Playback:
         off = cyc[:, None] * self.displacement[None]
         q = self.q[i].clone()
         q[:, :3] = q[:, :3] + off
-        return {
+        out = {
             "q": q, "qd": self.qd[i], "body_pos": self.body_pos[i] + off[:, None], "body_quat": self.body_quat[i],
             "body_vel": self.body_vel[i], "body_angvel": self.body_angvel[i], "com_vel": self.com_vel[i],
         }
+        if self.raw_body_pos is not None:
+            out["raw_body_pos"] = self.raw_body_pos[i] + off[:, None]
+        return out
 
     def q_numpy(self, steps: int, start: int = 0) -> np.ndarray:
         """(steps, nq) generalized coordinates of physics steps start..start+steps-1"""
@@ -211,6 +217,8 @@ def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=tor
         ref = _segment(ref, *cycle)
     qc, disp, period = blend_cycle(ref)
     q, N = resample_cycle(qc, period, hz)
+    q_raw, _ = resample_cycle(np.array(ref.q, dtype=float), period, hz)
+    q_raw[:, :2] += (q[0, :2] - q_raw[0, :2])[None]  # the same start of the path
     dt = 1.0 / hz
     nxt = np.roll(q, -1, 0)
     prv = np.roll(q, 1, 0)
@@ -227,6 +235,8 @@ def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=tor
     mass = torch.tensor(np.asarray(art.body_mass), dtype=torch.float64)
     com_vel = (k["com_vel"] * mass[None, :, None]).sum(1) / mass.sum()
     t = lambda x: x.to(dtype).contiguous()  # noqa: E731
+    raw = kin(torch.tensor(q_raw))["body_pos"]
     return Playback(q=t(qt), qd=t(qdt), body_pos=t(k["body_pos"]), body_quat=t(k["body_quat"]),
                     body_vel=t(k["com_vel"]), body_angvel=t(k["body_angvel"]), com_vel=t(com_vel),
-                    displacement=torch.tensor(disp, dtype=dtype), hz=hz, source=ref.source, cycle=cycle)
+                    displacement=torch.tensor(disp, dtype=dtype), hz=hz, source=ref.source, cycle=cycle,
+                    raw_body_pos=t(raw))

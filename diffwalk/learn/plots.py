@@ -11,7 +11,7 @@ import numpy as np
 from ..character import Articulation
 
 COLORS = {"gradient": "tab:blue", "ppo": "tab:red"}
-LEVELS = ((0.15, "0.15 m (DiffMimic: high quality)"), (0.05, "0.05 m (target)"))
+LEVELS = ((0.15, "0.15 m (DiffMimic: high quality)"), (0.03, "0.03 m"))
 
 
 def _save(fig, path) -> Path:
@@ -35,23 +35,34 @@ def _plt():
 
 
 def learning_curves(histories: dict[str, list[dict]], path, title: str = "") -> Path:
-    """pose error vs env steps (left) and wall time (right); one colour per method: the
-    periodic evaluation (looped playback from the start pose, markers) and the training
-    pose error (thin line)"""
+    """one colour per method: the validation's pose error (markers: filled where every start
+    walked, hollow where one fell) and the training worlds' (thin line) against environment
+    steps (left) and wall time (right); the validation's starts without a fall (middle)"""
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
     for method, hist in histories.items():
         c = COLORS.get(method, None)
-        for ax, xkey, scale in ((axes[0], "time/env_steps", 1.0), (axes[1], "time/wall_seconds", 1 / 60.0)):
+        for ax, xkey, scale in ((axes[0], "time/env_steps", 1.0), (axes[2], "time/wall_seconds", 1 / 60.0)):
             tr = [(m[xkey] * scale, m["train/pose_error_m"]) for m in hist if "train/pose_error_m" in m]
             if tr:
                 x, y = zip(*tr)
                 ax.plot(x, y, color=c, alpha=0.35, linewidth=0.8, label=f"{method}: training worlds")
-            ev = [(m[xkey] * scale, m["eval/pose_error_m"]) for m in hist if "eval/pose_error_m" in m]
+            ev = [(m[xkey] * scale, m["val/pose_error_m"], m.get("val/starts_without_fall", 0.0) >= 1.0)
+                  for m in hist if "val/pose_error_m" in m]
             if ev:
-                x, y = zip(*ev)
-                ax.plot(x, y, "o-", color=c, markersize=3.5, label=f"{method}: evaluation (looped playback)")
-    for ax, xl in ((axes[0], "environment steps (decisions of one world)"), (axes[1], "wall time [min]")):
+                x, y, ok = zip(*ev)
+                ax.plot(x, y, "-", color=c, linewidth=0.8)
+                xs = np.array(x)
+                ys = np.array(y)
+                ok = np.array(ok)
+                ax.plot(xs[ok], ys[ok], "o", color=c, markersize=3.5, label=f"{method}: validation, all walk")
+                ax.plot(xs[~ok], ys[~ok], "o", markerfacecolor="none", color=c, markersize=3.5,
+                        label=f"{method}: validation, a start fell")
+        sv = [(m["time/env_steps"], m["val/starts_without_fall"]) for m in hist if "val/starts_without_fall" in m]
+        if sv:
+            x, y = zip(*sv)
+            axes[1].plot(x, np.array(y) * 100, "o-", color=c, markersize=3, linewidth=0.8, label=method)
+    for ax, xl in ((axes[0], "environment steps (decisions of one world)"), (axes[2], "wall time [min]")):
         for lvl, lab in LEVELS:
             ax.axhline(lvl, color="0.5", linestyle="--" if lvl > 0.1 else ":", linewidth=0.8)
             ax.text(ax.get_xlim()[0], lvl, " " + lab, fontsize=7, va="bottom", color="0.4")
@@ -61,6 +72,12 @@ def learning_curves(histories: dict[str, list[dict]], path, title: str = "") -> 
         ax.grid(alpha=0.3, which="both")
     axes[0].set_xscale("log")
     axes[0].legend(fontsize=7, loc="upper right")
+    axes[1].set_xscale("log")
+    axes[1].set_ylim(-5, 105)
+    axes[1].set_xlabel("environment steps")
+    axes[1].set_ylabel("validation starts without a fall [%]")
+    axes[1].grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()

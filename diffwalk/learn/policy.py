@@ -64,6 +64,11 @@ class MLPPolicy(nn.Module):
             self.head.weight.mul_(cfg.output_init_scale)
             self.head.bias.zero_()
 
+    @property
+    def obs_std(self) -> torch.Tensor:
+        """the standard deviation of each observation (the running normaliser's)"""
+        return torch.sqrt(self.norm.var + self.norm.eps)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = self.norm(obs.to(self.head.weight.dtype))
         return torch.tanh(self.head(self.body(x)))

@@ -93,6 +93,11 @@ class PPOPolicyFn:
         self.model = model
         self.norm = norm
 
+    @property
+    def obs_std(self) -> torch.Tensor:
+        """the standard deviation of each observation (VecNormalize's running statistics)"""
+        return torch.as_tensor(np.sqrt(np.asarray(self.norm.obs_rms.var) + self.norm.epsilon))
+
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         o = self.norm.normalize_obs(obs.detach().to(torch.float32).numpy())
         a, _ = self.model.predict(o, deterministic=True)
@@ -223,10 +228,56 @@ def ppo_state_dict(model: PPO, norm: VecNormalize) -> dict:
     return sd
 
 
-def steps_to_reach(history: list[dict], threshold: float, key: str = "eval/pose_error_m") -> int | None:
+def steps_to_reach(history: list[dict], threshold: float, key: str = "val/pose_error_m") -> int | None:
     """the env steps of the first evaluation at or below ``threshold`` (None: never)"""
     for m in history:
         v = m.get(key)
         if v is not None and math.isfinite(v) and v <= threshold:
             return int(m["time/env_steps"])
     return None
+
+
+class _PPOStatePolicy:
+    """A PPO policy from ``ppo_state_dict`` without stable-baselines3: the observation
+    statistics, the policy MLP and the action head; the Gaussian's mean, clipped to [-1, 1]."""
+
+    def __init__(self, sd: dict, policy_cfg: PolicyConfig, obs_size: int, action_size: int):
+        act = {"elu": torch.nn.ELU, "tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[policy_cfg.activation]
+        layers, last = [], obs_size
+        for h in policy_cfg.hidden:
+            layers += [torch.nn.Linear(last, h), act()]
+            last = h
+        self.pi = torch.nn.Sequential(*layers)
+        self.head = torch.nn.Linear(last, action_size)
+        own = {f"mlp_extractor.policy_net.{k}": v for k, v in self.pi.state_dict().items()}
+        own.update({f"action_net.{k}": v for k, v in self.head.state_dict().items()})
+        for k in own:
+            if f"policy.{k}" not in sd or tuple(sd[f"policy.{k}"].shape) != tuple(own[k].shape):
+                raise ValueError(f"not a PPO policy of this configuration (missing or different {k})")
+        self.pi.load_state_dict({k.split("policy_net.", 1)[1]: sd[f"policy.{k}"] for k in own
+                                 if k.startswith("mlp_extractor")})
+        self.head.load_state_dict({k.split("action_net.", 1)[1]: sd[f"policy.{k}"] for k in own
+                                   if k.startswith("action_net")})
+        self.mean = sd["obs_mean"].to(torch.float32)
+        self.var = sd["obs_var"].to(torch.float32)
+        self.clip = float(sd["obs_clip"])
+        self.eps = 1e-8  # VecNormalize's
+
+    @property
+    def obs_std(self) -> torch.Tensor:
+        return torch.sqrt(self.var + self.eps)
+
+    @torch.no_grad()
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        x = ((obs.to(torch.float32) - self.mean) / self.obs_std).clamp(-self.clip, self.clip)
+        return self.head(self.pi(x)).clamp(-1.0, 1.0)
+
+
+def ppo_policy_from_state_dict(sd: dict, policy_cfg: PolicyConfig, obs_size: int, action_size: int):
+    """the deterministic PPO policy of a ``ppo_policy.pt``"""
+    from ..errors import UsageError
+
+    try:
+        return _PPOStatePolicy(sd, policy_cfg, obs_size, action_size)
+    except (KeyError, ValueError, RuntimeError) as e:
+        raise UsageError(f"ppo_policy.pt: {e}") from None

@@ -10,8 +10,10 @@ from ..motion.reference import Reference
 
 
 def load_reference(clip_path, art: Articulation) -> tuple[Reference, str]:
-    """The reference of a clip retargeted to ``art`` by :func:`diffwalk.motion.retarget.retarget`
-    (or a saved reference ``.npz``, e.g. the output of ``diffwalk trajopt``), and where it came from."""
+    """The reference of a clip on ``art``: converted directly when the clip is on the character's
+    own skeleton (:func:`diffwalk.motion.native.native_reference`: DeepMimic's motions on
+    ``humanoid3d``), else retargeted by :func:`diffwalk.motion.retarget.retarget`; or a saved
+    reference ``.npz`` (e.g. the output of ``diffwalk trajopt``); and where it came from."""
     from ..motion import read
     from ..motion.retarget import retarget
 
@@ -21,4 +23,10 @@ def load_reference(clip_path, art: Articulation) -> tuple[Reference, str]:
         if ref.character != art.name:
             raise MotionError(f"{path}: reference of character {ref.character!r}, not {art.name!r}")
         return ref, "file"
-    return retarget(read(path), art).reference, "diffwalk.motion.retarget"
+    from ..motion.native import native_reference
+
+    clip = read(path)
+    ref = native_reference(clip, art)
+    if ref is not None:
+        return ref, "native (the clip is on the character's own skeleton)"
+    return retarget(clip, art).reference, "diffwalk.motion.retarget"

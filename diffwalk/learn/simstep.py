@@ -77,8 +77,8 @@ class _Lease:
 
 class _DecisionFn(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, q, qd, target, strength, dsim: "DecisionSim"):
-        lease = dsim._forward_taped(q, qd, target, strength)
+    def forward(ctx, q, qd, target, strength, dsim: "DecisionSim", tau, scale):
+        lease = dsim._forward_taped(q, qd, target, strength, tau, scale)
         ctx.lease = lease
         ctx.dsim = dsim
         return dsim._gather(lease.bufs)
@@ -89,7 +89,7 @@ class _DecisionFn(torch.autograd.Function):
         out = dsim._backward(lease.bufs, gq, gqd)
         lease.release()
         ctx.lease = None
-        return out + (None,)
+        return out + (None, None, None)
 
 
 class DecisionSim:
@@ -155,46 +155,74 @@ class DecisionSim:
                 self._pool.setdefault(b.states[0].world_count, []).append(b)
 
     # ------------------------------------------------------------------------------------
-    def step(self, q: torch.Tensor, qd: torch.Tensor, target: torch.Tensor, strength: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor]:
+    def step(self, q: torch.Tensor, qd: torch.Tensor, target: torch.Tensor, strength: torch.Tensor,
+             tau: torch.Tensor | None = None, scale: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """q (W, nq), qd (W, nv), target (W, nv) [rad], strength (W, nj) in [0, 1] -> state after
-        the decision (q, qd)."""
+        the decision (q, qd). ``tau`` (W, nv): external generalized force held over the decision
+        (a push; not differentiated); ``scale`` (W, 4): per-world factors (``Control.scale``)."""
         self._warmup()
         args = [x.to(self.torch_dtype).contiguous() for x in (q, qd, target, strength)]
+        extra = [None if x is None else x.detach().to(self.torch_dtype).contiguous() for x in (tau, scale)]
         if torch.is_grad_enabled() and any(x.requires_grad for x in args):
-            return _DecisionFn.apply(*args, self)
-        return self.step_nograd(*[x.detach() for x in args])
+            return _DecisionFn.apply(*args, self, *extra)
+        return self.step_nograd(*[x.detach() for x in args], tau=extra[0], scale=extra[1])
 
-    def step_nograd(self, q, qd, target, strength, physics_steps: int | None = None):
-        """the non-differentiable path: ``physics_steps`` (default frame_skip) physics steps"""
+    def step_nograd(self, q, qd, target, strength, physics_steps: int | None = None, *,
+                    tau: torch.Tensor | None = None, scale: torch.Tensor | None = None, effort: bool = False):
+        """the non-differentiable path: ``physics_steps`` (default frame_skip) physics steps;
+        ``effort``: accumulate the drives' effort (``reset_effort``, ``effort``)"""
         self._warmup()
         W = q.shape[0]
         n = self.frame_skip if physics_steps is None else int(physics_steps)
-        key = W
-        if key not in self._nograd:
-            m = self.model
-            self._nograd[key] = [(m.state(hi - lo, requires_grad=False), m.state(hi - lo, requires_grad=False),
-                                  m.control(hi - lo, requires_grad=False), lo, hi) for lo, hi in self._chunks(W)]
-        sets = self._nograd[key]
+        sets = self._sets(W)
         q = q.to(self.torch_dtype).contiguous()
         qd = qd.to(self.torch_dtype).contiguous()
         target = target.to(self.torch_dtype).contiguous()
         strength = strength.to(self.torch_dtype).contiguous()
+        tau = None if tau is None else tau.to(self.torch_dtype).contiguous()
+        scale = None if scale is None else scale.to(self.torch_dtype).contiguous()
 
         def run(i, s):
-            a, b, c, lo, hi = s
+            a, b, c, lo, hi, eff = s
             wp.copy(a.q, wp.from_torch(q[lo:hi]))
             wp.copy(a.qd, wp.from_torch(qd[lo:hi]))
             wp.copy(c.target, wp.from_torch(target[lo:hi]))
             wp.copy(c.strength, wp.from_torch(strength[lo:hi]))
-            self.sims[i].simulate(a, b, c, self.h, self.substeps * n)
+            if tau is None:
+                c.tau.zero_()
+            else:
+                wp.copy(c.tau, wp.from_torch(tau[lo:hi]))
+            if scale is None:
+                c.scale.fill_(1.0)
+            else:
+                wp.copy(c.scale, wp.from_torch(scale[lo:hi]))
+            self.sims[i].simulate(a, b, c, self.h, self.substeps * n, effort=eff if effort else None)
             return wp.to_torch(b.q).clone(), wp.to_torch(b.qd).clone()
 
         outs = self._map(run, list(enumerate(sets)))
         return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
 
+    def _sets(self, W: int) -> list:
+        if W not in self._nograd:
+            m = self.model
+            self._nograd[W] = [(m.state(hi - lo, requires_grad=False), m.state(hi - lo, requires_grad=False),
+                                m.control(hi - lo, requires_grad=False), lo, hi, m.effort(hi - lo))
+                               for lo, hi in self._chunks(W)]
+        return self._nograd[W]
+
+    def reset_effort(self, W: int) -> None:
+        """zero the effort accumulated by ``step_nograd(..., effort=True)`` for batches of W worlds"""
+        for s in self._sets(W):
+            s[5].zero_()
+
+    def effort(self, W: int):
+        """the effort accumulated for batches of W worlds since ``reset_effort`` (``sim.Effort``)"""
+        from ..sim.model import Effort
+
+        return Effort.from_array(self.model, np.concatenate([s[5].numpy() for s in self._sets(W)]))
+
     # ------------------------------------------------------------------------------------
-    def _forward_taped(self, q, qd, target, strength) -> _Lease:
+    def _forward_taped(self, q, qd, target, strength, tau=None, scale=None) -> _Lease:
         W = q.shape[0]
         chunks = self._chunks(W)
         bufs = [self._take(hi - lo) for lo, hi in chunks]
@@ -203,7 +231,14 @@ class DecisionSim:
             wp.copy(b.states[0].qd, wp.from_torch(qd[lo:hi]))
             wp.copy(b.control.target, wp.from_torch(target[lo:hi]))
             wp.copy(b.control.strength, wp.from_torch(strength[lo:hi]))
-            b.control.tau.zero_()
+            if tau is None:
+                b.control.tau.zero_()
+            else:
+                wp.copy(b.control.tau, wp.from_torch(tau[lo:hi].contiguous()))
+            if scale is None:
+                b.control.scale.fill_(1.0)
+            else:
+                wp.copy(b.control.scale, wp.from_torch(scale[lo:hi].contiguous()))
 
         # Warp's tape is process-global: each chunk is recorded on its own tape, one after the
         # other (the forward pass is the small part); the backward passes run in parallel

@@ -51,7 +51,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
           checkpoint_fn: Callable[[dict], None] | None = None, checkpoint_every: int = 25,
           resume: dict | None = None, log: Callable[[str], None] | None = None, action_noise: float = 0.0,
           seed: int = 0, critic: Critic | None = None, gamma: float = 0.95, lam: float = 0.95,
-          critic_lr: float = 1e-3, critic_iters: int = 8, fall_penalty: float = 1.0) -> dict:
+          critic_lr: float = 1e-3, critic_iters: int = 8, fall_penalty: float = 1.0, ema: float = 0.0) -> dict:
     """Train ``policy`` on ``env``; returns the final training state (see :func:`_state`).
 
     ``resume``: a state from a checkpoint (policy, optimizer, env, counters, history).
@@ -62,6 +62,8 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     ``critic``: SHAC's terminal value: the window's objective becomes
     ``sum_t gamma^t l_t + gamma^H C(s_H)`` (divided by H), C fitted after every window to
     TD(lambda) targets of the losses, ``fall_penalty`` at a termination.
+    ``ema`` > 0: Polyak averaging of the weights after every iteration; ``eval_fn`` sees the
+    average, which the returned state holds as ``ema_policy`` (None without).
     """
     log = log or (lambda s: print(s, file=sys.stderr))
     opt = torch.optim.Adam(policy.parameters(), lr=lr, weight_decay=weight_decay)
@@ -81,6 +83,15 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if critic is not None:
             critic.load_state_dict(resume["critic"])
             copt.load_state_dict(resume["critic_optimizer"])
+    avg = None
+    if ema > 0:
+        import copy
+
+        avg = copy.deepcopy(policy)
+        if resume is not None and resume.get("ema_policy") is not None:
+            avg.load_state_dict(resume["ema_policy"])
+        for p_ in avg.parameters():
+            p_.requires_grad_(False)
     W = env.worlds
     t_start = time.perf_counter()
     last_eval: dict = {}
@@ -95,6 +106,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if critic is not None:
             st["critic"] = critic.state_dict()
             st["critic_optimizer"] = copt.state_dict()
+        st["ema_policy"] = None if avg is None else avg.state_dict()
         return st
 
     while env_steps < max_env_steps and wall() < max_minutes * 60.0:
@@ -157,6 +169,11 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if bool(bad.any()):
             env.replay(bad)
         policy.norm.update(torch.cat(obs_seen))
+        if avg is not None:
+            with torch.no_grad():
+                for pa, pp in zip(avg.parameters(), policy.parameters()):
+                    pa.mul_(ema).add_(pp.detach(), alpha=1.0 - ema)
+                avg.norm.load_state_dict(policy.norm.state_dict())
         it += 1
         env_steps += W * horizon
         dt = time.perf_counter() - t_it
@@ -176,7 +193,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
             "time/iteration": it,
         }
         if eval_fn is not None and (it % eval_every == 0):
-            last_eval = eval_fn(policy)
+            last_eval = eval_fn(policy if avg is None else avg)
             m.update(last_eval)
         history.append(m)
         if progress_fn is not None:

@@ -87,6 +87,9 @@ class Clip:
     """up axis of the source file: ``"y"`` or ``"z"`` (diffwalk itself is always Z-up)"""
     end_sites: np.ndarray | None = None
     """whether each joint is an end site, shape (nj,), bool; None: no end sites"""
+    loop: bool | None = None
+    """whether the file says the motion is a cycle (DeepMimic's ``"Loop": "wrap"``: True,
+    ``"none"``: False); None: the file does not say (retargeting detects it)"""
 
     def __post_init__(self):
         def fail(what: str):
@@ -172,7 +175,9 @@ class Clip:
             raise MotionError(f"{self.source or 'clip'}: subclip({start}, {stop}) of "
                               f"{self.frame_count} frames is empty")
         sl = slice(frames.start, frames.stop)
-        return dataclasses.replace(self, local_rot=self.local_rot[sl], local_pos=self.local_pos[sl])
+        whole = len(frames) == self.frame_count
+        return dataclasses.replace(self, local_rot=self.local_rot[sl], local_pos=self.local_pos[sl],
+                                   loop=self.loop if whole else None)
 
     def resample(self, fps: float) -> "Clip":
         """The clip at another frame rate: rotations by slerp, translations linearly.

@@ -175,8 +175,12 @@ def read_deepmimic(path: str | os.PathLike) -> Clip:
                                   f"joint {name!r} is zero")
             rot[:, j] = quat_normalize(values[:, [1, 2, 3, 0]])  # (w, x, y, z) -> (x, y, z, w)
 
+    loop = motion.get("Loop")
+    if loop is not None and loop not in ("wrap", "none", "clamp"):
+        raise MotionError(f"{where}:1: \"Loop\" is {loop!r}; expected \"wrap\", \"none\" or \"clamp\"")
     m = file_to_world("deepmimic")
-    return Clip(joint_names=tuple(names), parents=np.array(parents),
+    return Clip(loop=None if loop is None else loop == "wrap",
+                joint_names=tuple(names), parents=np.array(parents),
                 offsets=np.array(offsets) @ m.T, local_rot=quat_change_basis(rot, m),
                 local_pos=pos @ m.T, fps=1.0 / float(dts[0]), source=where, units_scale=1.0,
                 up_axis="y", end_sites=end_sites)

@@ -105,6 +105,10 @@ PART_ALIASES = {
     "spine": ("spine", "spine1", "abdomen", "lower_back"),
     "chest": ("chest", "spine3", "spine2", "thorax", "upper_chest"),
     "neck": ("neck",),
+    "head": ("neck",),  # DeepMimic's humanoid3d: the neck joint's body is the head
+    **{f"{part}_{s}": (f"{side}_{dm}",) for s, side in (("l", "left"), ("r", "right"))
+       for part, dm in (("thigh", "hip"), ("shin", "knee"), ("foot", "ankle"), ("upper_arm", "shoulder"),
+                        ("forearm", "elbow"), ("hand", "wrist"))},
 }
 """character part names tried for a canonical joint besides the canonical name itself"""
 
@@ -1067,7 +1071,7 @@ def retarget(clip: Clip, character: Articulation | str, *,
     metrics = _metrics(art, q, body_pos, body_rot, char_kp, measured, targets, Ps, clip_point,
                        contacts, cb, cl, cr, foot_points, o)
     loop_distance = _loop_distance(measured, targets)
-    loop = bool(loop_distance < o.loop_tolerance)
+    loop = bool(loop_distance < o.loop_tolerance) if clip.loop is None else bool(clip.loop)
     metrics.update({
         "frames": int(T), "fps": float(o.fps), "duration_s": float((T - 1) / o.fps),
         "source_frames": int(clip.frame_count), "source_fps": float(clip.fps),

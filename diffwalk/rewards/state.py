@@ -159,13 +159,20 @@ class Skeleton:
         return tuple(i for i in range(self.body_count) if i != self.root)
 
     @classmethod
-    def from_articulation(cls, art, *, head="head", hand_l="hand_l", hand_r="hand_r",
-                          foot_l="foot_l", foot_r="foot_r",
-                          end_effectors=("hand_l", "hand_r", "foot_l", "foot_r")) -> "Skeleton":
+    def from_articulation(cls, art, *, head="auto", hand_l="auto", hand_r="auto",
+                          foot_l="auto", foot_r="auto", end_effectors="auto") -> "Skeleton":
         """From a compiled :class:`diffwalk.character.Articulation` (anything with
         ``body_names``, ``body_parent``, ``body_mass``, ``joint_body``), naming the role
-        bodies; a role name given as None is left unset."""
+        bodies; ``auto``: the character's own (``Articulation.role_bodies``: by name, else from
+        its rest pose), None: left unset. ``end_effectors``: auto is the hands and feet."""
         names = tuple(art.body_names)
+        auto = {k: k for k in ("head", "hand_l", "hand_r", "foot_l", "foot_r")}  # the built-ins' names
+        if "auto" in (head, hand_l, hand_r, foot_l, foot_r, end_effectors) and hasattr(art, "role_bodies"):
+            auto = {k: names[v] for k, v in art.role_bodies().items()}
+        head, hand_l, hand_r, foot_l, foot_r = (auto.get(k) if v == "auto" else v for k, v in (
+            ("head", head), ("hand_l", hand_l), ("hand_r", hand_r), ("foot_l", foot_l), ("foot_r", foot_r)))
+        if end_effectors == "auto":
+            end_effectors = tuple(n for n in (hand_l, hand_r, foot_l, foot_r) if n is not None)
 
         def idx(n):
             if n is None:

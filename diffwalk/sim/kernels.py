@@ -150,17 +150,18 @@ def _make_kernels(dtype, layout: str):
         return e / (dtype(1.0) + e)
 
     @wp.func
-    def clamp_scale(tau: dtype, fmax: dtype):
-        """smooth factor a in (0, 1] with a*|tau| ~ min(|tau|, fmax): (1 + x^8)^(-1/8), x = |tau|/fmax"""
-        x = wp.abs(tau) / (fmax + dtype(1.0e-9))
-        if x < dtype(1.0):
-            x2 = x * x
+    def clamp_scale_sq(n2: dtype, fmax: dtype):
+        """smooth factor a in (0, 1] with a*|tau| ~ min(|tau|, fmax) for a torque vector of squared
+        norm n2: (1 + x^8)^(-1/8), x = |tau|/fmax, without a square root below the limit (finite
+        gradients at tau = 0)"""
+        fm = fmax + dtype(1.0e-9)
+        x2 = n2 / (fm * fm)
+        if x2 < dtype(1.0):
             x4 = x2 * x2
             return wp.pow(dtype(1.0) + x4 * x4, dtype(-0.125))
-        y = dtype(1.0) / x
-        y2 = y * y
+        y2 = dtype(1.0) / x2
         y4 = y2 * y2
-        return wp.pow(y4 * y4 + dtype(1.0), dtype(-0.125)) * y
+        return wp.pow(y4 * y4 + dtype(1.0), dtype(-0.125)) * wp.sqrt(y2)
 
     @wp.func
     def quat_exp_local(q: quat, w: vec3, h: dtype):
@@ -202,6 +203,7 @@ def _make_kernels(dtype, layout: str):
         dof_anc_count: wp.array(dtype=int)
         dof_anc: wp.array(dtype=int)
         joint_max_force: wp.array(dtype=dtype)
+        joint_body: wp.array(dtype=int)
         cp_body: wp.array(dtype=int)
         cp_local: wp.array(dtype=vec3)
         cp_radius: wp.array(dtype=dtype)
@@ -240,6 +242,8 @@ def _make_kernels(dtype, layout: str):
         dvec: wp.array2d(dtype=dtype)
         rhs: wp.array2d(dtype=dtype)
         dqd: wp.array2d(dtype=dtype)
+        drive_tau: wp.array2d(dtype=dtype)
+        drive_k: wp.array2d(dtype=dtype)
 
     @wp.func
     def stage_kinematics(
@@ -322,6 +326,7 @@ def _make_kernels(dtype, layout: str):
         target_in: wp.array2d(dtype=dtype),
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
+        scale_in: wp.array2d(dtype=dtype),
         scr: ScratchData,
     ):
         """body inertias and RNEA body forces, contact, composite inertias, mass matrix (CRBA), right-hand side"""
@@ -330,10 +335,15 @@ def _make_kernels(dtype, layout: str):
         ncp = model.cp_body.shape[0]
         zero3 = vec3(dtype(0.0), dtype(0.0), dtype(0.0))
         p0 = vec3(q_in[w, 0], q_in[w, 1], q_in[w, 2])
+        # this world's scale factors of the masses and of the ground's stiffness, damping, friction
+        mass_scale = scale_in[w, 0]
+        ke_w = model.contact_ke * scale_in[w, 1]
+        vd_w = model.contact_vd / scale_in[w, 2]
+        mu_w = model.friction_mu * scale_in[w, 3]
 
         # composite-inertia init: body spatial inertia about p0 in world axes
         for b in range(nb):
-            m = model.body_mass[b]
+            m = model.body_mass[b] * mass_scale
             R = wp.quat_to_matrix(scr.x_rot[w, b])
             c = scr.x_pos[w, b] + R * model.body_com[b] - p0
             hm = c * m
@@ -367,16 +377,16 @@ def _make_kernels(dtype, layout: str):
             r = xw - p0
             uc = scr.v_lin[w, b] + wp.cross(scr.v_ang[w, b], r)
             x = depth / model.contact_width
-            fs = model.contact_ke * model.contact_width * softplus(x)
-            dfs = model.contact_ke * sigmoid(x)
+            fs = ke_w * model.contact_width * softplus(x)
+            dfs = ke_w * sigmoid(x)
             beta = dtype(10.0)
-            gz = dtype(1.0) - uc[2] / model.contact_vd
+            gz = dtype(1.0) - uc[2] / vd_w
             damp = softplus(beta * gz) / beta
             fn = fs * damp
             kn = dfs * damp
-            cn = fs * sigmoid(beta * gz) / model.contact_vd + model.h * kn
+            cn = fs * sigmoid(beta * gz) / vd_w + model.h * kn
             ut = vec3(uc[0], uc[1], dtype(0.0))
-            ct = model.friction_mu * fn / wp.sqrt(wp.dot(ut, ut) + model.friction_eps * model.friction_eps)
+            ct = mu_w * fn / wp.sqrt(wp.dot(ut, ut) + model.friction_eps * model.friction_eps)
             # normal force predicted at the end of the step (-h kn u_z), friction with the current one
             f = vec3(dtype(0.0), dtype(0.0), fn - model.h * kn * uc[2]) - ut * ct
             scr.cp_force[w, i] = f
@@ -412,6 +422,9 @@ def _make_kernels(dtype, layout: str):
             diag = wp.dot(sa, Fa) + wp.dot(sl, Fl) + model.dof_armature[d] + model.h * model.dof_damping[d]
             bias = wp.dot(sa, scr.f_ang[w, b]) + wp.dot(sl, scr.f_lin[w, b])
             force = tau_in[w, d] - bias - model.dof_damping[d] * qd_in[w, d]
+            # the drive torque as applied (at the new velocity): drive_tau - drive_k * dqd
+            dtau = dtype(0.0)
+            dk = dtype(0.0)
             if d >= 6:
                 qj = q_in[w, d + 1]
                 vj = qd_in[w, d]
@@ -420,9 +433,25 @@ def _make_kernels(dtype, layout: str):
                     ke = model.dof_stiffness[d]
                     kd = model.dof_drive_damping[d]
                     tnom = ke * (target_in[w, d] - qj - model.h * vj) - kd * vj
-                    alpha = clamp_scale(tnom, strength_in[w, j] * model.joint_max_force[j])
+                    # the joint's limit bounds the norm of its drive torques (all its axes)
+                    # (a constant range: unrolled, so the sum is differentiable as a chain of locals)
+                    n2 = dtype(0.0)
+                    e0 = model.body_dof_start[b]
+                    ne = model.body_dof_count[b]
+                    for k in range(3):
+                        if k < ne:
+                            e = e0 + k
+                            te = model.dof_stiffness[e] * (target_in[w, e] - q_in[w, e + 1] - model.h * qd_in[w, e]) \
+                                - model.dof_drive_damping[e] * qd_in[w, e]
+                            n2 = n2 + te * te
+                    # the limit scales the whole drive, spring and damper: a weaker servo, implicit
+                    # like the unsaturated one (stable at the thesis' stiff gains)
+                    alpha = clamp_scale_sq(n2, strength_in[w, j] * model.joint_max_force[j])
+                    g = kd + model.h * ke
                     force = force + alpha * tnom
-                    diag = diag + alpha * (model.h * kd + model.h * model.h * ke)
+                    diag = diag + model.h * alpha * g
+                    dtau = alpha * tnom
+                    dk = alpha * g
                 # soft limits
                 elo = (model.dof_lower[d] - qj) / model.limit_width
                 ehi = (qj - model.dof_upper[d]) / model.limit_width
@@ -434,6 +463,8 @@ def _make_kernels(dtype, layout: str):
                 diag = diag + sl2 * (model.h * model.h * model.limit_ke + model.h * model.limit_kd)
             scr.hdiag[w, d] = diag
             scr.rhs[w, d] = model.h * force
+            scr.drive_tau[w, d] = dtau
+            scr.drive_k[w, d] = dk
             for t in range(model.dof_anc_start[d], model.dof_anc_start[d] + model.dof_anc_count[d]):
                 i = model.dof_anc[t]
                 scr.hoff[w, t] = wp.dot(scr.s_ang[w, i], Fa) + wp.dot(scr.s_lin[w, i], Fl)
@@ -525,13 +556,14 @@ def _make_kernels(dtype, layout: str):
         target_in: wp.array2d(dtype=dtype),
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
+        scale_in: wp.array2d(dtype=dtype),
         scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
     ):
         """one substep of world w: (q_in, qd_in) -> (q_out, qd_out)"""
         stage_kinematics(w, model, q_in, qd_in, scr)
-        stage_dynamics(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr)
+        stage_dynamics(w, model, q_in, qd_in, target_in, strength_in, tau_in, scale_in, scr)
         stage_solve(w, model, scr)
         stage_integrate(w, model, q_in, qd_in, scr, q_out, qd_out)
 
@@ -543,18 +575,20 @@ def _make_kernels(dtype, layout: str):
         target_in: wp.array2d(dtype=dtype),
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
+        scale_in: wp.array2d(dtype=dtype),
         scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
     ):
         w = wp.tid()
-        substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scr, q_out, qd_out)
+        substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scale_in, scr, q_out, qd_out)
 
     # the differentiable stages as kernels with the stages' bodies inlined (a kernel calling a
     # wp.func replays the function's forward once more in its adjoint: inlining saves ~35 %);
     # kinematics and dynamics in one kernel (one launch less per substep and its adjoint)
     ns = dict(wp=wp, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, ModelData=ModelData, ScratchData=ScratchData,
-              softplus=softplus, sigmoid=sigmoid, clamp_scale=clamp_scale, quat_exp_local=quat_exp_local)
+              softplus=softplus, sigmoid=sigmoid, clamp_scale_sq=clamp_scale_sq,
+              quat_exp_local=quat_exp_local)
     kinematics_dynamics_kernel = _inline_kernel([stage_kinematics, stage_dynamics], ns, dtype)
     integrate_kernel = _inline_kernel([stage_integrate], ns, dtype)
 
@@ -589,6 +623,48 @@ def _make_kernels(dtype, layout: str):
                 i = model.dof_anc[t]
                 adj_hoff[w, t] -= yd * scr.dqd[w, i] + ybuf[w, i] * xd
 
+    @wp.func
+    def applied_drive(w: int, model: ModelData, scr: ScratchData, d: int):
+        """dof d's drive torque as the substep applied it (at the new velocity) [N m]"""
+        return scr.drive_tau[w, d] - scr.drive_k[w, d] * scr.dqd[w, d]
+
+    @wp.func
+    def accumulate_effort(
+        w: int,
+        model: ModelData,
+        strength_in: wp.array2d(dtype=dtype),
+        scr: ScratchData,
+        qd_new: wp.array2d(dtype=dtype),
+        effort_out: wp.array2d(dtype=dtype),
+    ):
+        """one substep's drive torques (as applied: at the new velocity) into the effort sums"""
+        nv = model.dof_body.shape[0]
+        nj = model.joint_body.shape[0]
+        h = model.h
+        for d in range(nv):
+            t = applied_drive(w, model, scr, d)
+            effort_out[w, d] += t * h
+            effort_out[w, nv + d] += t * t * h
+            effort_out[w, 2 * nv + d] = wp.max(effort_out[w, 2 * nv + d], wp.abs(t))
+        for j in range(nj):
+            b = model.joint_body[j]
+            e0 = model.body_dof_start[b]
+            n2 = dtype(0.0)
+            power = dtype(0.0)
+            for e in range(e0, e0 + model.body_dof_count[b]):
+                t = applied_drive(w, model, scr, e)
+                n2 += t * t
+                power += t * qd_new[w, e]
+            n = wp.sqrt(n2)
+            base = 3 * nv
+            effort_out[w, base + j] += wp.abs(power) * h
+            effort_out[w, base + nj + j] = wp.max(effort_out[w, base + nj + j], n)
+            fm = strength_in[w, j] * model.joint_max_force[j]
+            if fm > dtype(0.0) and n >= dtype(0.95) * fm:
+                effort_out[w, base + 2 * nj + j] += h
+            effort_out[w, base + 3 * nj + j] += n2 * h
+        effort_out[w, 3 * nv + 4 * nj] += h
+
     @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def multi_step_kernel(
         model: ModelData,
@@ -597,14 +673,18 @@ def _make_kernels(dtype, layout: str):
         target_in: wp.array2d(dtype=dtype),
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
+        scale_in: wp.array2d(dtype=dtype),
         scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
         q_tmp: wp.array2d(dtype=dtype),
         qd_tmp: wp.array2d(dtype=dtype),
         substeps: int,
+        effort_out: wp.array2d(dtype=dtype),
+        record: int,
     ):
-        """``substeps`` substeps with one control, not differentiable (one launch per control step)"""
+        """``substeps`` substeps with one control, not differentiable (one launch per control step);
+        with ``record`` the drives' effort is accumulated into ``effort_out`` (see EFFORT_FIELDS)"""
         w = wp.tid()
         for i in range(q_in.shape[1]):
             q_tmp[w, i] = q_in[w, i]
@@ -612,9 +692,13 @@ def _make_kernels(dtype, layout: str):
             qd_tmp[w, i] = qd_in[w, i]
         for s in range(substeps):
             if s % 2 == 0:
-                substep(w, model, q_tmp, qd_tmp, target_in, strength_in, tau_in, scr, q_out, qd_out)
+                substep(w, model, q_tmp, qd_tmp, target_in, strength_in, tau_in, scale_in, scr, q_out, qd_out)
+                if record != 0:
+                    accumulate_effort(w, model, strength_in, scr, qd_out, effort_out)
             else:
-                substep(w, model, q_out, qd_out, target_in, strength_in, tau_in, scr, q_tmp, qd_tmp)
+                substep(w, model, q_out, qd_out, target_in, strength_in, tau_in, scale_in, scr, q_tmp, qd_tmp)
+                if record != 0:
+                    accumulate_effort(w, model, strength_in, scr, qd_tmp, effort_out)
         if substeps % 2 == 0:
             for i in range(q_in.shape[1]):
                 q_out[w, i] = q_tmp[w, i]
@@ -625,6 +709,6 @@ def _make_kernels(dtype, layout: str):
         layout=layout, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
         kinematics_dynamics=kinematics_dynamics_kernel, solve=solve_kernel,
         solve_adjoint=solve_adjoint_kernel, integrate=integrate_kernel,
-        ModelData=ModelData, ScratchData=ScratchData,
+        ModelData=ModelData, ScratchData=ScratchData, accumulate_effort=accumulate_effort,
         softplus=softplus, sigmoid=sigmoid, quat_exp_local=quat_exp_local,
     )

@@ -140,7 +140,10 @@ class Model:
         self.dof_pair_count = len(anc)
         """ancestor dofs of each dof, nearest first, flattened"""
         self.joint_max_force = arr(art.joint_max_force.astype(nf) if art.joint_count else np.zeros(1, nf), self.dtype)
-        """maximum drive torque per driven joint [N m], shape (nj,)"""
+        """maximum drive torque per driven joint [N m] (a bound on the norm of its drive torques),
+        shape (nj,)"""
+        self.joint_body = arr(art.joint_body if art.joint_count else np.zeros(1, np.int32), int)
+        """body of each driven joint, shape (nj,)"""
         cb, cl, cr = contact_points(art)
         if not self.options.contact:
             cb, cl, cr = cb[:0], cl[:0], cr[:0]
@@ -151,6 +154,10 @@ class Model:
         self._np_dtype = nf
 
     # ------------------------------------------------------------------------------------
+    def effort(self, world_count: int = 1) -> wp.array:
+        """a zeroed effort accumulator for ``Simulator.simulate(..., effort=)`` (see ``Effort``)"""
+        return wp.zeros((world_count, effort_size(self)), dtype=self.dtype, device=self.device)
+
     def state(self, world_count: int = 1, *, requires_grad: bool | None = None) -> "State":
         """A state at the rest pose of the character in every world."""
         rg = self.requires_grad if requires_grad is None else requires_grad
@@ -165,9 +172,15 @@ class Model:
         rg = self.requires_grad if requires_grad is None else requires_grad
         z = lambda *s: wp.zeros(s, dtype=self.dtype, device=self.device, requires_grad=rg)  # noqa: E731
         c = Control(target=z(world_count, self.dof_count), strength=z(world_count, max(self.joint_count, 1)),
-                    tau=z(world_count, self.dof_count))
+                    tau=z(world_count, self.dof_count),
+                    scale=wp.ones((world_count, SCALE_COUNT), dtype=self.dtype, device=self.device))
         c.strength.fill_(1.0)
         return c
+
+
+SCALES = ("mass", "contact_stiffness", "contact_damping", "friction")
+"""the per-world factors of ``Control.scale``, in order"""
+SCALE_COUNT = len(SCALES)
 
 
 @dataclass
@@ -204,6 +217,15 @@ class Control:
     """drive strength per driven joint in [0, 1], scaling its maximum force; shape (world_count, nj)"""
     tau: wp.array
     """external generalized force per dof [N or N m]; shape (world_count, nv)"""
+    scale: wp.array | None = None
+    """per-world factors (see ``SCALES``): body masses (inertias scale with them), ground contact
+    stiffness, ground contact damping, friction coefficient; shape (world_count, 4), ones for the
+    model as it is (domain randomisation sets them per world; not differentiated)"""
+
+    def __post_init__(self):
+        if self.scale is None:
+            self.scale = wp.ones((self.target.shape[0], SCALE_COUNT), dtype=self.target.dtype,
+                                 device=self.target.device)
 
     @property
     def world_count(self) -> int:
@@ -216,7 +238,7 @@ _SCRATCH_FIELDS = (
     ("f_ang", "vec3", "body"), ("f_lin", "vec3", "body"), ("c_ww", "mat33", "body"), ("c_wv", "mat33", "body"),
     ("c_vv", "mat33", "body"), ("cp_force", "vec3", "contact"), ("hdiag", "scalar", "dof"),
     ("hoff", "scalar", "pair"), ("lmat", "scalar", "pair"), ("dvec", "scalar", "dof"), ("rhs", "scalar", "dof"),
-    ("dqd", "scalar", "dof"),
+    ("dqd", "scalar", "dof"), ("drive_tau", "scalar", "dof"), ("drive_k", "scalar", "dof"),
 )
 """the arrays of a Scratch, the fields of kernels.ScratchData: name, element type, what it has one of"""
 
@@ -336,13 +358,14 @@ class _TapedStep:
                              adj_inputs=list(adj_inputs or ()), adj_outputs=list(adj_outputs),
                              adjoint=adj_inputs is not None, record_cmd=True)
 
-        kd = [md, a.q, a.qd, c.target, c.strength, c.tau, sd]
+        kd = [md, a.q, a.qd, c.target, c.strength, c.tau, c.scale, sd]
         integ_in, integ_out = [md, a.q, a.qd, sd], [b.q, b.qd]
         fwd = [rec(k.kinematics_dynamics, kd), rec(k.solve, [md, sd]), rec(k.integrate, integ_in, integ_out)]
         adj = [
             rec(k.integrate, integ_in, integ_out, [mda, g(a.q), g(a.qd), sda], [g(b.q), g(b.qd)]),
             rec(k.solve_adjoint, [md, sd, g(scratch.dqd), g(scratch.rhs), g(scratch.hdiag), g(scratch.hoff), ybuf]),
-            rec(k.kinematics_dynamics, kd, (), [mda, g(a.q), g(a.qd), g(c.target), g(c.strength), g(c.tau), sda]),
+            rec(k.kinematics_dynamics, kd, (), [mda, g(a.q), g(a.qd), g(c.target), g(c.strength), g(c.tau), None,
+                                                 sda]),
         ]
         self.key = key
         self.launches = (fwd, adj)
@@ -395,7 +418,7 @@ class Simulator:
             for name in ("body_parent", "body_pos", "body_quat", "body_mass", "body_com", "body_inertia_unit",
                          "body_dof_start", "body_dof_count", "dof_body", "dof_axis", "dof_anchor", "dof_lower",
                          "dof_upper", "dof_armature", "dof_damping", "dof_stiffness", "dof_drive_damping",
-                         "dof_joint", "dof_anc_start", "dof_anc_count", "dof_anc", "joint_max_force",
+                         "dof_joint", "dof_anc_start", "dof_anc_count", "dof_anc", "joint_max_force", "joint_body",
                          "cp_body", "cp_local", "cp_radius"):
                 setattr(sd, name, getattr(m, name))
             sd.gravity = m.kernels.vec3(*o.gravity)
@@ -434,7 +457,8 @@ class Simulator:
         if scratch is None:
             scratch = self.scratch(W, state_in.q.requires_grad)
         tape = _active_tape()
-        arrays = (state_in.q, state_in.qd, state_out.q, state_out.qd, control.target, control.strength, control.tau)
+        arrays = (state_in.q, state_in.qd, state_out.q, state_out.qd, control.target, control.strength, control.tau,
+                  control.scale)
         if tape is not None and not scratch.requires_grad:
             if any(a.grad is not None for a in arrays):
                 raise ValueError("Simulator.step on a tape needs a Scratch with requires_grad=True")
@@ -442,10 +466,10 @@ class Simulator:
         if tape is None:
             wp.launch(m.kernels.step, dim=W, device=m.device,
                       inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength,
-                              control.tau, scratch.data],
+                              control.tau, control.scale, scratch.data],
                       outputs=[state_out.q, state_out.qd])
             return scratch
-        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays))
+        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays[:-1]))
         rec = scratch._taped
         if rec is None or rec.key != key:
             rec = scratch._taped = _TapedStep(self, key, state_in, state_out, control, scratch, dt)
@@ -462,17 +486,64 @@ class Simulator:
             self._scratch[key] = wp.zeros(shape, dtype=self.model.dtype, device=self.model.device)
         return self._scratch[key]
 
-    def simulate(self, state_in: State, state_out: State, control: Control, dt: float, substeps: int) -> None:
-        """``substeps`` substeps of ``dt`` with one control in one launch (not differentiable)."""
+    def simulate(self, state_in: State, state_out: State, control: Control, dt: float, substeps: int,
+                 effort: wp.array | None = None) -> None:
+        """``substeps`` substeps of ``dt`` with one control in one launch (not differentiable).
+
+        ``effort``: an array from ``Model.effort(W)`` into which the drives' effort over these
+        substeps is accumulated (see ``Effort``)."""
         m = self.model
         W = state_in.world_count
         scratch = self.scratch(W, False)
         key = ("tmp", W)
         if key not in self._scratch:
             self._scratch[key] = m.state(W, requires_grad=False)
+            self._scratch[("no_effort", W)] = wp.zeros((W, 1), dtype=m.dtype, device=m.device)
         tmp = self._scratch[key]
+        record = effort is not None
+        if record and tuple(effort.shape) != (W, effort_size(m)):
+            raise ValueError(f"effort must have shape {(W, effort_size(m))}, got {tuple(effort.shape)}")
         wp.launch(
             m.kernels.multi_step, dim=W, device=m.device, block_dim=self.block_dim,
             inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength, control.tau,
-                    scratch.data, state_out.q, state_out.qd, tmp.q, tmp.qd, int(substeps)],
+                    control.scale, scratch.data, state_out.q, state_out.qd, tmp.q, tmp.qd, int(substeps),
+                    effort if record else self._scratch[("no_effort", W)], int(record)],
         )
+
+
+def effort_size(model: Model) -> int:
+    """columns of an effort array: 3 per dof, 4 per driven joint and the time"""
+    return 3 * model.dof_count + 4 * max(model.joint_count, 1) + 1
+
+
+@dataclass
+class Effort:
+    """What the drives did over a stretch of simulation, per world (from ``Simulator.simulate``
+    with ``effort``). Drive torques as applied: the implicit drive law at the substep's new
+    velocity, after the joint's torque limit."""
+
+    impulse: np.ndarray
+    """time integral of each dof's drive torque [N m s], (W, nv)"""
+    square: np.ndarray
+    """time integral of its square [N^2 m^2 s], (W, nv)"""
+    peak: np.ndarray
+    """largest |drive torque| per dof [N m], (W, nv)"""
+    work: np.ndarray
+    """time integral of each joint's absolute mechanical power |sum_dofs tau qd| [J], (W, nj)"""
+    joint_peak: np.ndarray
+    """largest norm of each joint's drive torques [N m], (W, nj)"""
+    at_limit: np.ndarray
+    """time each joint's torque norm was at 95 % of its limit or more [s], (W, nj)"""
+    joint_square: np.ndarray
+    """time integral of the squared norm of each joint's torques [N^2 m^2 s], (W, nj)"""
+    seconds: np.ndarray
+    """time covered [s], (W,)"""
+
+    @classmethod
+    def from_array(cls, model: Model, a) -> "Effort":
+        a = np.asarray(a.numpy() if hasattr(a, "numpy") else a, dtype=float)
+        nv, nj = model.dof_count, max(model.joint_count, 1)
+        b = 3 * nv
+        return cls(impulse=a[:, :nv], square=a[:, nv:2 * nv], peak=a[:, 2 * nv:b], work=a[:, b:b + nj],
+                   joint_peak=a[:, b + nj:b + 2 * nj], at_limit=a[:, b + 2 * nj:b + 3 * nj],
+                   joint_square=a[:, b + 3 * nj:b + 4 * nj], seconds=a[:, b + 4 * nj])

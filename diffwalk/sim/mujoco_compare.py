@@ -184,7 +184,7 @@ def main() -> None:
 
     wp.config.log_level = wp.LOG_WARNING
     out = {}
-    for name in ("walker", "ybot"):
+    for name in ("walker", "ybot", "humanoid3d"):
         art = load_character(name)
         out[name] = {
             "terms": compare_terms(art),

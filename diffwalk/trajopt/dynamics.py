@@ -5,7 +5,8 @@
 (``diffwalk/sim/kernels.py``, ``substep``) computes, operation for operation where it matters
 for rounding: forward kinematics of the hinge chains, spatial velocities, composite inertias,
 RNEA bias forces with gravity, the smooth ground contact with its implicit "contact inertia",
-the implicit drives with the smooth force clamp ``(1 + x^8)^(-1/8)``, soft joint limits, joint
+the implicit drives with the smooth force clamp ``(1 + x^8)^(-1/8)`` (x: the norm of a joint's
+drive torques over its limit), soft joint limits, joint
 damping, the tree-sparse ``L^T D L`` solve and the semi-implicit integration (quaternion
 exponential of the root). In float64 one CasADi step equals one Warp step to rounding, and
 CasADi's Jacobian of the step checks the Warp tape's (``tests/test_trajopt_dynamics.py``).
@@ -100,18 +101,18 @@ def sigmoid(x):
     return ca.exp(ca.fmin(x, 0.0)) / (1.0 + ca.exp(-ca.fabs(x)))
 
 
-def clamp_scale(tau, fmax):
-    """smooth factor in (0, 1], (1 + x^8)^(-1/8) with x = |tau| / fmax (kernels.py's two branches)"""
-    x = ca.fabs(tau) / (fmax + 1.0e-9)
-    xa = ca.fmin(x, 1.0)
-    x2 = xa * xa
-    x4 = x2 * x2
+def clamp_scale_sq(n2, fmax):
+    """smooth factor in (0, 1], (1 + x^8)^(-1/8) with x = |tau| / fmax for a torque vector of squared
+    norm n2 (kernels.py's clamp_scale_sq, its two branches)"""
+    fm = fmax + 1.0e-9
+    x2 = n2 / (fm * fm)
+    xa = ca.fmin(x2, 1.0)
+    x4 = xa * xa
     below = (1.0 + x4 * x4) ** (-0.125)
-    y = 1.0 / ca.fmax(x, 1.0)
-    y2 = y * y
+    y2 = 1.0 / ca.fmax(x2, 1.0)
     y4 = y2 * y2
-    above = (y4 * y4 + 1.0) ** (-0.125) * y
-    return ca.if_else(x < 1.0, below, above)
+    above = (y4 * y4 + 1.0) ** (-0.125) * ca.sqrt(y2)
+    return ca.if_else(x2 < 1.0, below, above)
 
 
 def vec(*c):
@@ -431,7 +432,14 @@ class CasadiDynamics:
                 if j >= 0:
                     kp, kd = float(art.dof_stiffness[d]), float(art.dof_drive_damping[d])
                     tnom = kp * (target[d] - qj - h * vj) - kd * vj
-                    alpha = clamp_scale(tnom, strength[j] * float(art.joint_max_force[j]))
+                    # the joint's limit bounds the norm of its drive torques (all its axes)
+                    e0 = int(art.body_dof_start[b])
+                    n2 = 0.0
+                    for e in range(e0, e0 + int(art.body_dof_count[b])):
+                        te = float(art.dof_stiffness[e]) * (target[e] - q[e + 1] - h * qd[e]) \
+                            - float(art.dof_drive_damping[e]) * qd[e]
+                        n2 = n2 + te * te
+                    alpha = clamp_scale_sq(n2, strength[j] * float(art.joint_max_force[j]))
                     drive = alpha * tnom
                     force = force + drive
                     diag = diag + alpha * (h * kd + h * h * kp)

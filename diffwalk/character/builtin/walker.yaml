@@ -17,6 +17,31 @@ defaults:
   drive: {stiffness: 40000, damping: 5000, max_force: 20000}
   armature: 0.01
   damping: 0.5
+strength:
+  # Drive gains and torque limits by name (``diffwalk imitate --strength NAME``; the drives above are
+  # the preset ``file``, the thesis' servos). max_force bounds the norm of a joint's drive torques.
+  thesis:
+    description: the thesis' slerp drives (spring 40000, damper 5000, max force 20000), near-kinematic servos
+    defaults: {stiffness: 40000, damping: 5000, max_force: 20000}
+  human:
+    description: >-
+      human-scale: DeepMimic's humanoid3d (45 kg) gains and torque limits per kg, times 109 kg
+      (x 2.42); two spine joints each take humanoid3d's chest. Hip 484 N m (4.4 N m/kg), knee
+      363, ankle 218, shoulder 242, elbow 145, chest 484, neck 121.
+    parts:
+      spine: {stiffness: 2422, damping: 242, max_force: 484}  # chest
+      chest: {stiffness: 2422, damping: 242, max_force: 484}  # chest
+      head: {stiffness: 242, damping: 24, max_force: 121}  # neck
+      upper_arm_l: {stiffness: 969, damping: 97, max_force: 242}  # shoulder
+      upper_arm_r: {stiffness: 969, damping: 97, max_force: 242}  # shoulder
+      forearm_l: {stiffness: 727, damping: 73, max_force: 145}  # elbow
+      forearm_r: {stiffness: 727, damping: 73, max_force: 145}  # elbow
+      thigh_l: {stiffness: 1211, damping: 121, max_force: 484}  # hip
+      thigh_r: {stiffness: 1211, damping: 121, max_force: 484}  # hip
+      shin_l: {stiffness: 1211, damping: 121, max_force: 363}  # knee
+      shin_r: {stiffness: 1211, damping: 121, max_force: 363}  # knee
+      foot_l: {stiffness: 969, damping: 97, max_force: 218}  # ankle
+      foot_r: {stiffness: 969, damping: 97, max_force: 218}  # ankle
 parts:
   - name: hips
     parent: null

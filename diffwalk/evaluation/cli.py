@@ -1,0 +1,153 @@
+"""`diffwalk evaluate RUN [--quick] [--no-mujoco] [--out DIR] [--format text|json]`
+
+Tests the controller of a ``diffwalk imitate`` run directory (its ``policy.pt``, or the PPO
+baseline's ``ppo_policy.pt`` with ``--method ppo``) the way a user would check it:
+
+- the test rollouts: 16 phase starts x 20 s: posture, the global path, effort per joint;
+- DeepMimic's push protocol: a force on the pelvis for 0.2 s at random phases, raised in 10 N
+  steps until a fall within 5 s, forward, backward, left and right;
+- noise on the actions and the observations, the ground's stiffness, damping and friction and
+  the body masses scaled (16 starts x 20 s each);
+- MuJoCo: the policy drives the exported MJCF with the same PD drives and torque limits.
+
+Writes ``evaluation.json``, ``evaluation.md`` (tables) and ``evaluation.png`` into the run
+directory (or ``--out``), replacing an earlier evaluation's; prints the tables (or the JSON).
+``--set robustness.KEY=VALUE`` changes a test (see ``diffwalk.evaluation.config``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import UsageError
+
+
+def add_arguments(parser) -> None:
+    parser.description = __doc__.split("\n\n", 1)[1]
+    parser.add_argument("run", metavar="RUN", help="a diffwalk imitate run directory")
+    parser.add_argument("--method", choices=("gradient", "ppo"), default=None,
+                        help="which policy of the run (default: the gradient method's where there is one)")
+    parser.add_argument("--quick", action="store_true", help="a short evaluation: 4 starts x 5 s, coarse pushes")
+    parser.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo transfer test")
+    parser.add_argument("--out", default=None, help="write the evaluation files here (default: RUN)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a robustness setting, e.g. --set robustness.push_max_n=800")
+    parser.add_argument("--format", choices=("text", "json"), default="text")
+    parser.add_argument("--no-progress", action="store_true", help="no progress lines")
+
+
+def load_run(run: Path, method: str | None = None):
+    """(config, character, playback, policy, method) of a run directory"""
+    import torch
+
+    from ..character import load_character
+    from ..learn.config import ConfigError, ImitateConfig
+    from ..learn.playback import make_playback
+    from ..learn.policy import MLPPolicy
+    from ..motion.errors import MotionError
+    from ..motion.reference import Reference
+
+    if not run.is_dir():
+        raise UsageError(f"{run}: no such run directory")
+    cj = run / "config.json"
+    if not cj.is_file():
+        raise UsageError(f"{run}: no config.json: not a diffwalk imitate run directory")
+    try:
+        cfg = ImitateConfig.from_dict(json.loads(cj.read_text()), where=str(cj))
+    except (ConfigError, json.JSONDecodeError) as e:
+        raise UsageError(f"{cj}: {e}") from None
+    art = load_character(cfg.character).with_strength(cfg.strength)
+    import dataclasses
+
+    cfg = dataclasses.replace(cfg, env=cfg.env.for_character(art))
+    try:
+        ref = Reference.load(run / "reference.npz")
+    except MotionError as e:
+        raise UsageError(str(e)) from None
+    pb = make_playback(ref, art, hz=cfg.env.physics_hz)
+    from ..envs.imitation import ImitationEnv
+
+    probe = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=1, sim_threads=1)
+    obs_size, act_size = probe.observation_size, probe.action_size
+    probe.close()
+    if method is None:
+        method = "gradient" if (run / "policy.pt").is_file() else "ppo"
+    path = run / ("policy.pt" if method == "gradient" else "ppo_policy.pt")
+    if not path.is_file():
+        raise UsageError(f"{run}: no {path.name}: the run has no finished {method} policy")
+    try:
+        sd = torch.load(path, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
+        raise UsageError(f"{path}: cannot read the policy: {e}") from None
+    if method == "gradient":
+        policy = MLPPolicy(obs_size, act_size, cfg.policy)
+        try:
+            policy.load_state_dict(sd)
+        except RuntimeError as e:
+            raise UsageError(f"{path}: not a policy of this run's character and configuration: "
+                             f"{str(e).splitlines()[0]}") from None
+        policy.eval()
+    else:
+        from ..learn.ppo import ppo_policy_from_state_dict
+
+        policy = ppo_policy_from_state_dict(sd, cfg.policy, obs_size, act_size)
+    return cfg, art, pb, policy, method
+
+
+def run(args) -> int:
+    import warp as wp
+
+    from ..learn.config import ConfigError
+    from .config import quick_robustness
+    from .evaluate import robustness, test_rollouts
+    from .report import markdown, write_evaluation
+
+    wp.config.log_level = wp.LOG_WARNING
+    t0 = time.perf_counter()
+    run_dir = Path(args.run)
+    cfg, art, pb, policy, method = load_run(run_dir, args.method)
+    rcfg = cfg.robustness
+    over = {}
+    for kv in args.set:
+        if "=" not in kv or not kv.startswith("robustness."):
+            raise UsageError(f"--set {kv!r}: expected robustness.KEY=VALUE")
+        import yaml
+
+        k, v = kv.split("=", 1)
+        over[k.strip()[len("robustness."):]] = yaml.safe_load(v)
+    try:
+        if args.quick:
+            rcfg = quick_robustness(rcfg)
+        if args.no_mujoco:
+            over["mujoco"] = False
+        if over:
+            d = rcfg.to_dict()
+            unknown = sorted(set(over) - set(d))
+            if unknown:
+                raise UsageError(f"--set robustness.{unknown[0]}: unknown key; known: {', '.join(d)}")
+            d.update(over)
+            rcfg = type(rcfg).from_dict(d, where="robustness")
+    except ConfigError as e:
+        raise UsageError(str(e)) from None
+    out = Path(args.out) if args.out else run_dir
+    out.mkdir(parents=True, exist_ok=True)
+    say = None if args.no_progress else (lambda s: print(f"evaluate: {s}", file=sys.stderr))
+    ev_cfg = cfg.eval
+    if args.quick:
+        ev_cfg = ev_cfg.replace(seconds=rcfg.seconds, starts=rcfg.starts)
+    if say:
+        say(f"test rollouts: {ev_cfg.starts} starts x {ev_cfg.seconds:g} s")
+    test, _ = test_rollouts(policy, art, pb, cfg.env, cfg.loss, ev_cfg)
+    rob = robustness(policy, art, pb, cfg.env, cfg.loss, ev_cfg, rcfg, progress=say)
+    ev = {"run": str(run_dir), "method": method, "character": art.name, "strength": art.strength, "clip": cfg.clip,
+          "test": test, "robustness": rob, "config": rcfg, "seconds": time.perf_counter() - t0}
+    write_evaluation(out, ev, art)
+    if args.format == "json":
+        print((out / "evaluation.json").read_text())
+    else:
+        print(markdown(ev))
+        print(f"wrote {out / 'evaluation.json'}, evaluation.md, evaluation.png ({ev['seconds']:.0f} s)")
+    return 0
