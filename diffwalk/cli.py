@@ -48,10 +48,32 @@ def _user_error_types():
     return tuple(types)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _init_warp_quietly() -> None:
+    """Warp's own start: without a CUDA driver its native library prints a warning on stderr at
+    every run (a CPU machine is the normal case here), so that start's stderr is dropped"""
+    import os
+
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # keep stdout clean for --format json (no banner, no module-load lines)
+    wp.config.quiet = True
+    try:
+        saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        wp.init()
+        return
+    try:
+        sys.stderr.flush()
+        os.dup2(null, 2)
+        wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+def main(argv: list[str] | None = None) -> int:
+    _init_warp_quietly()
     parser = argparse.ArgumentParser(prog="diffwalk", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -88,3 +88,23 @@ def test_vector_env_equals_gradient_path(setup):
     assert a.grad is not None and torch.isfinite(a.grad).all() and a.grad.abs().sum() > 0
     grad_env.close()
     venv.close()
+
+
+def test_effort_loss_is_the_drive_law_over_the_limits(setup):
+    from diffwalk.learn.config import LossConfig
+
+    art, pb = setup
+    art = art.with_strength("human")
+    env = ImitationEnv(art, pb, loss_cfg=LossConfig(effort=1.0), worlds=2, seed=0, sim_threads=1)
+    a = torch.full((2, art.action_size), 0.3, requires_grad=True)
+    target, _ = env.actions_to_control(a.detach())  # the targets of this decision
+    r = env.step(a)
+    assert "effort" in r.terms
+    d = np.nonzero(art.dof_joint >= 0)[0]
+    q, qd = env.q.detach().double().numpy(), env.qd.detach().double().numpy()
+    t = art.dof_stiffness[d] * (target.double().numpy()[:, d] - q[:, d + 1]) - art.dof_drive_damping[d] * qd[:, d]
+    n2 = np.stack([np.bincount(art.dof_joint[d], weights=t[w] ** 2, minlength=art.joint_count) for w in range(2)])
+    np.testing.assert_allclose(r.terms["effort"].double().numpy(), (n2 / art.joint_max_force ** 2).mean(1), rtol=1e-4)
+    r.loss.sum().backward()
+    assert a.grad is not None and float(a.grad.abs().sum()) > 0
+    env.close()

@@ -150,9 +150,9 @@ def test_nan_guard_skips_poisoned_batch(walker, playback):
     real = env.imitation_loss
     calls = {"n": 0}
 
-    def poisoned(kin, ref, action):
+    def poisoned(kin, ref, action, *rest):
         calls["n"] += 1
-        loss, terms = real(kin, ref, action)
+        loss, terms = real(kin, ref, action, *rest)
         if calls["n"] == 3:  # the second iteration's first decision (horizon 2)
             loss = loss + float("nan")
         return loss, terms
@@ -236,3 +236,65 @@ def test_find_cycle_of_a_non_looping_reference(walker, playback):
     assert b - a == n  # one cycle, not two or three
     pb2 = make_playback(ref, walker)
     assert pb2.cycle == (a, b) and abs(pb2.period - (b - a) / playback.hz) < 1.0 / playback.hz
+
+
+def test_seeds_run_and_summary(tmp_path):
+    out = tmp_path / "seeds"
+    assert main(["imitate", CLIP, "--out", str(out), "--steps", "8", "--seeds", "0", "1"] + TINY) == 0
+    for s in (0, 1):
+        assert (out / f"seed-{s}" / "metrics.json").is_file()
+    summ = json.loads((out / "seeds.json").read_text())
+    assert summ["seeds"] == [0, 1]
+    pe = summ["rows"]["test/pose_error_m"]
+    per = [json.loads((out / f"seed-{s}" / "metrics.json").read_text())["test/pose_error_m"] for s in (0, 1)]
+    assert pe["mean"] == pytest.approx(np.mean(per)) and pe["worst"] == pytest.approx(max(per))
+    assert summ["rows"]["test/starts_without_fall"]["worst"] == min(
+        json.loads((out / f"seed-{s}" / "metrics.json").read_text())["test/starts_without_fall"] for s in (0, 1))
+    assert "| pose error [m] |" in (out / "seeds.md").read_text()
+    # a finished set resumes without training again
+    before = (out / "seed-0" / "metrics.json").read_text()
+    assert main(["imitate", CLIP, "--out", str(out), "--steps", "8", "--seeds", "0", "1", "--resume",
+                 "--no-progress"]) == 0
+    assert (out / "seed-0" / "metrics.json").read_text() == before
+
+
+def test_action_noise_and_ema_change_training(walker, playback):
+    p0, _ = _tiny_train(walker, playback, seed=3)
+    p1, _ = _tiny_train(walker, playback, seed=3, action_noise=0.5)
+    assert any(not torch.equal(a, b) for a, b in zip(p0.state_dict().values(), p1.state_dict().values()))
+    _, s = _tiny_train(walker, playback, seed=3, ema=0.9)
+    avg = s["ema_policy"]
+    assert avg is not None and any(not torch.equal(avg[k], s["policy"][k]) for k in avg if not k.startswith("norm"))
+
+
+def test_a_bad_clip_leaves_no_run_directory(tmp_path, capsys):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT hips\n{\n")
+    out = tmp_path / "run"
+    assert main(["imitate", str(bad), "--out", str(out), "--no-progress"]) == 2
+    assert not out.exists()
+    assert main(["imitate", CLIP, "--out", str(out), "--strength", "strong", "--no-progress"]) == 2
+    assert "no strength preset 'strong'" in capsys.readouterr().err and not out.exists()
+
+
+def test_humanoid3d_runs_at_deepmimics_rate_without_retargeting(tmp_path):
+    out = tmp_path / "h3d"
+    assert main(["imitate", CLIP, "--character", "humanoid3d", "--out", str(out), "--steps", "8"] + TINY) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["control"] == {"physics_hz": 60.0, "frame_skip": 2, "substeps": 10, "decision_hz": 30.0}
+    assert m["strength"] == "human" and m["retargeter"].startswith("native")
+    assert m["reference"]["retarget"]["keypoint_error_m"]["max"] < 1e-9
+    assert set(m["gradient"]["test"]["joints"]) >= {"right_hip", "left_knee", "chest"}
+
+
+def test_stable_validations_stop_training(walker, playback):
+    from diffwalk.learn.imitate import stable
+
+    ok = {"val/score": 1.0, "val/starts_without_fall": 1.0, "val/pose_error_m": 0.010}
+    hist = [{"train/loss": 1.0}] + [dict(ok) for _ in range(3)]
+    assert stable(hist, 3, 1.3) and not stable(hist, 4, 1.3) and not stable(hist, 0, 1.3)
+    assert not stable(hist[:-1] + [dict(ok, **{"val/starts_without_fall": 0.9375})], 3, 1.3)
+    assert not stable(hist[:-1] + [dict(ok, **{"val/pose_error_m": 0.02})], 3, 1.3)
+    # train() stops when stop_fn says so, and says so in its state
+    _, s = _tiny_train(walker, playback, seed=0, steps=64, stop_fn=lambda h: len(h) >= 2)
+    assert s["stopped_early"] and s["env_steps"] == 2 * 4 * 2

@@ -383,7 +383,7 @@ def test_cli_json(tmp_path, capsys):
     ("broken", "expected"),
     ("missing", "no such file"),
     ("character", "nosuchchar"),
-    ("exists", "exists; pass --force"),
+    ("exists", "exists; pass --overwrite"),
     ("fps", "fps must be a positive number"),
     ("map", "cannot read the joint map"),
     ("one_frame", "at least 2"),

@@ -63,6 +63,7 @@ def test_joint_torque_norm_stays_below_the_limit():
         a, b = b, a
     e = Effort.from_array(model, eff)
     lim = np.asarray(art.joint_max_force)
+    assert np.all(e.joint_peak_commanded[0] <= lim * (1 + 1e-9))  # the law's own torque: never above
     # within 10 % of the limit in this extreme case: the limit holds for the drive law at the
     # substep's start, the torque as applied is at its new velocity
     assert np.all(e.joint_peak[0] <= lim * 1.10), (e.joint_peak[0], lim)

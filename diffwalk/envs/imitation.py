@@ -92,6 +92,10 @@ class ImitationEnv:
         self.driven = torch.as_tensor(driven, dtype=torch.long)
         self.n_axes = len(driven)
         self.action_size = art.action_size
+        self._kp = torch.tensor(np.array(art.dof_stiffness)[driven], dtype=self.dtype)
+        self._kd = torch.tensor(np.array(art.dof_drive_damping)[driven], dtype=self.dtype)
+        self._dof_joint = torch.tensor(np.array(art.dof_joint)[driven], dtype=torch.long)
+        self._lim2 = torch.tensor(np.maximum(np.array(art.joint_max_force, dtype=float), 1e-9) ** 2, dtype=self.dtype)
         self.lo = torch.tensor(np.asarray(art.dof_lower)[driven], dtype=self.dtype)
         self.hi = torch.tensor(np.asarray(art.dof_upper)[driven], dtype=self.dtype)
         self.mass = torch.tensor(np.asarray(art.body_mass), dtype=self.dtype)
@@ -108,7 +112,8 @@ class ImitationEnv:
         """per-world factors of masses, ground stiffness, ground damping, friction (W, 4)
         (``diffwalk.sim.SCALES``); None: the model as it is"""
         self.randomizer = None
-        if randomize is not None and (randomize.pushes or randomize.scales or randomize.observation_noise > 0):
+        if randomize is not None and (randomize.pushes or randomize.scales or randomize.observation_noise > 0
+                                      or randomize.starts):
             self.randomizer = Randomizer(randomize, art, W, cfg.decision_seconds, self.generator, self.dtype)
             if randomize.scales:
                 self.scale = self.randomizer.scale
@@ -197,6 +202,9 @@ class ImitationEnv:
         self._put_reference(mask, self.k)
         if self.randomizer is not None:
             self.randomizer.reset(mask)
+            if self.randomizer.cfg.starts:
+                self.q, self.qd = self.randomizer.perturb_start(mask, self.q, self.qd)
+                self._kin = None
 
     # ------------------------------------------------------------------------------------
     def kinematics(self) -> dict:
@@ -269,7 +277,7 @@ class ImitationEnv:
         self._kin = None
         kin = self.kinematics()
         ref = self.ref(self.k)
-        loss, terms = self.imitation_loss(kin, ref, action)
+        loss, terms = self.imitation_loss(kin, ref, action, target, strength)
         with torch.no_grad():
             pe = pose_error_m(kin["body_pos"].detach(), ref["body_pos"])
             finite = torch.isfinite(q.detach()).all(1) & torch.isfinite(qd.detach()).all(1)
@@ -314,7 +322,18 @@ class ImitationEnv:
             sim, refs = self.pose_states(kin, ref, q, qd)
             return deepmimic_reward(sim, refs, self.skeleton, self.deepmimic_cfg)
 
-    def imitation_loss(self, kin: dict, ref: dict, action: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    def drive_effort(self, target: torch.Tensor, strength: torch.Tensor) -> torch.Tensor:
+        """(W,) mean over driven joints of (|tau_j| / limit_j)^2, tau the drive law's torque at the
+        current state (before its smooth limit), differentiable"""
+        d = self.driven
+        q = self.q[:, 7:][:, d - 6]
+        qd = self.qd[:, d]
+        t = self._kp * (target[:, d] - q) - self._kd * qd
+        n2 = torch.zeros(q.shape[0], self.art.joint_count, dtype=t.dtype).index_add(1, self._dof_joint, t * t)
+        return (n2 / self._lim2).mean(-1)
+
+    def imitation_loss(self, kin: dict, ref: dict, action: torch.Tensor, target: torch.Tensor | None = None,
+                       strength: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
         """the differentiable loss (W,) of LossConfig and its terms (detached)"""
         c = self.loss_cfg
         bp, rp = kin["body_pos"], ref["body_pos"]
@@ -336,4 +355,8 @@ class ImitationEnv:
                 + w_xy * root_xy + c.action * act)
         terms = {"pos": pos, "rot": rot, "vel": vel, "root_height": root_h, "root_vel": root_vel,
                  "root_xy": root_xy, "action": act}
+        if c.effort > 0 and target is not None:
+            eff = self.drive_effort(target, strength)
+            loss = loss + c.effort * eff
+            terms["effort"] = eff
         return loss, {k: v.detach() for k, v in terms.items()}

@@ -5,7 +5,8 @@ the generalized force of the free joint. ``Randomizer`` draws, per world and fro
 seeded generator, the pushes of a training run (Poisson in time, uniform in force up to a
 limit per kg, random horizontal direction, held for ``push_seconds``) and the per-world model
 factors at every episode start (``Control.scale``: masses, ground stiffness and damping,
-friction), as ``RandomizeConfig`` says.
+friction), and the start states of episodes moved off the reference, as ``RandomizeConfig``
+says.
 """
 
 from __future__ import annotations
@@ -68,6 +69,23 @@ class Randomizer:
             u = self._u(n)
             cols.append(torch.exp(math.log(lo) + u * (math.log(hi) - math.log(lo))) if log else lo + u * (hi - lo))
         self.scale[mask] = torch.stack(cols, 1).to(self.dtype)
+
+    def perturb_start(self, mask: torch.Tensor, q: torch.Tensor, qd: torch.Tensor):
+        """the masked worlds' start states moved off the reference: the root shifted horizontally
+        (uniform in a disc of ``start_offset_m``), its velocity with Gaussian noise"""
+        n = int(mask.sum())
+        if n == 0:
+            return q, qd
+        q, qd = q.clone(), qd.clone()
+        r = self.cfg.start_offset_m * torch.sqrt(self._u(n))
+        a = self._u(n) * 2 * math.pi
+        shift = torch.stack([r * torch.cos(a), r * torch.sin(a)], 1).to(q.dtype)
+        q[mask, 0:2] = q[mask, 0:2] + shift
+        if self.cfg.start_velocity_m_s > 0:
+            noise = torch.randn((n, 3), generator=self.gen, dtype=torch.float64) * self.cfg.start_velocity_m_s
+            noise[:, 2] *= 0.3  # mostly horizontal
+            qd[mask, 0:3] = qd[mask, 0:3] + noise.to(qd.dtype)
+        return q, qd
 
     def tau(self, q: torch.Tensor) -> torch.Tensor | None:
         """the push forces of this decision as generalized forces (W, nv), or None"""

@@ -41,13 +41,20 @@ class Validator:
         self.starts = spread_starts(playback.frames, starts, offset=0.5)
         self.seconds = seconds
         self.noise = eval_cfg.validation_noise
+        self.push = eval_cfg.validation_push_n_per_kg * float(art.total_mass)
         self.fall = fall_height(art, eval_cfg)
         self.calls = 0
 
     def __call__(self, policy) -> dict:
-        ro = playback_rollout(policy, self.env, self.starts, self.seconds,
-                              Perturbation(action_noise=self.noise, seed=VALIDATION_SEED + self.calls),
-                              fall_height_m=self.fall)
+        seed = VALIDATION_SEED + self.calls
+        p = Perturbation(action_noise=self.noise, seed=seed)
+        if self.push > 0:
+            rng = np.random.default_rng(seed)
+            W = len(self.starts)
+            ang = rng.uniform(0, 2 * np.pi, W)
+            p.push_force = self.push * np.stack([np.cos(ang), np.sin(ang), np.zeros(W)], 1)
+            p.push_start = rng.uniform(min(1.0, self.seconds / 3), max(self.seconds - 2.0, self.seconds / 2), W)
+        ro = playback_rollout(policy, self.env, self.starts, self.seconds, p, fall_height_m=self.fall)
         self.calls += 1
         mm = motion_metrics(ro, self.env)
         ok = ~ro.fell

@@ -18,7 +18,9 @@ reference's walking direction and to its left: mean of the absolute value, max a
 final), and ``heading_error_deg`` (mean, max).
 
 Effort (from the drives' torques as applied, ``diffwalk.sim.Effort``): per joint the peak and
-RMS torque [N m] and per kg of the character, the share of time at 95 % of its limit or more;
+RMS torque [N m] and per kg of the character, the peak the drive law commanded (at most the
+limit; the torque as applied follows the substep's new velocity, and an impact within a substep
+can raise it above), the share of time at 95 % of its limit or more;
 the mean mechanical power (the sum over joints of |torque . angular velocity|) [W] and per kg,
 and the cost of transport (work / (weight x distance travelled)).
 """
@@ -152,6 +154,7 @@ def effort_metrics(ro: Rollout, art) -> dict:
     lim = np.maximum(np.asarray(art.joint_max_force, dtype=float), 1e-12)[None]
     return {
         "joint_peak_Nm": e.joint_peak, "joint_peak_Nm_per_kg": e.joint_peak / m,
+        "joint_peak_commanded_Nm": e.joint_peak_commanded,
         "joint_rms_Nm": np.sqrt(e.joint_square / secs[:, None]),
         "joint_at_limit_fraction": e.at_limit / secs[:, None],
         "joint_peak_over_limit": e.joint_peak / lim,
@@ -191,6 +194,7 @@ def summarise(per: dict, art, ro: Rollout) -> dict:
     if "joint_peak_Nm" in per:
         out["joints"] = {
             n: {"peak_Nm": float(per["joint_peak_Nm"][:, j].max()),
+                "peak_commanded_Nm": float(per["joint_peak_commanded_Nm"][:, j].max()),
                 "peak_Nm_per_kg": float(per["joint_peak_Nm_per_kg"][:, j].max()),
                 "rms_Nm": float(per["joint_rms_Nm"][:, j].mean()),
                 "at_limit_fraction": float(per["joint_at_limit_fraction"][:, j].mean()),

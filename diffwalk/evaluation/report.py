@@ -42,10 +42,11 @@ def markdown(ev: dict) -> str:
         lines += [f"For scale: the reference one physics step late scores {test['reference_one_step_lag_m']:.4f} m, "
                   f"its first pose held still {test['reference_frozen_start_m']:.3f} m.", ""]
         if "joints" in test:
-            lines += ["| joint | limit [N m] | peak [N m] | peak [N m/kg] | RMS [N m] | time at the limit |",
-                      "|---|---|---|---|---|---|"]
+            lines += ["| joint | limit [N m] | peak commanded [N m] | peak applied [N m] | peak applied [N m/kg] "
+                      "| RMS [N m] | time at the limit |", "|---|---|---|---|---|---|---|"]
             for n, j in test["joints"].items():
-                lines.append(f"| {n} | {j['limit_Nm']:.0f} | {j['peak_Nm']:.1f} | {j['peak_Nm_per_kg']:.2f} | "
+                lines.append(f"| {n} | {j['limit_Nm']:.0f} | {j.get('peak_commanded_Nm', float('nan')):.1f} | "
+                             f"{j['peak_Nm']:.1f} | {j['peak_Nm_per_kg']:.2f} | "
                              f"{j['rms_Nm']:.1f} | {100 * j['at_limit_fraction']:.1f} % |")
             lines.append("")
     if rob.get("pushes"):

@@ -82,7 +82,8 @@ class Rollout:
         last = len(self.effort) - 1
         idx = np.where(self.fell, np.minimum((self.fall_step - 1) // self.frame_skip, last), last)
         fields = {}
-        for name in ("impulse", "square", "peak", "work", "joint_peak", "at_limit", "joint_square", "seconds"):
+        for name in ("impulse", "square", "peak", "work", "joint_peak", "at_limit", "joint_square",
+                     "joint_peak_commanded", "seconds"):
             stack = np.stack([getattr(e, name) for e in self.effort])  # (decisions, W, ...)
             fields[name] = stack[idx, np.arange(self.worlds)]
         return Effort(**fields)

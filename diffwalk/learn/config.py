@@ -150,7 +150,8 @@ class LossConfig(ConfigBase):
     """The differentiable imitation loss of the gradient method (per decision, per world).
 
     ``loss = pos * mean_b |d rel_b| + rot * mean_b (1 - <q_b, q_ref_b>^2) + vel * mean_b |d v_b|^2
-    + root_height * |d h| + root_vel * |d v_root|^2 + root_xy * |d xy_root| + action * |a|^2``,
+    + root_height * |d h| + root_vel * |d v_root|^2 + root_xy * |d xy_root| + action * |a|^2
+    + effort * mean_j (|tau_j| / limit_j)^2``,
     rel_b: body positions relative to the root (world axes, the pose error's quantity)."""
 
     pos: float = 1.0
@@ -167,6 +168,9 @@ class LossConfig(ConfigBase):
     """[1/m] horizontal root position error (following the reference's path), smoothed at 0"""
     action: float = 0.001
     """squared action magnitude (residuals)"""
+    effort: float = 0.0
+    """mean over driven joints of (drive torque / the joint's torque limit)^2, the drive law's
+    torque at the decision's end state (humans walk with a fraction of their strength)"""
 
     def __post_init__(self):
         for k in self.known_keys():
@@ -200,23 +204,29 @@ class PolicyConfig(ConfigBase):
 @dataclass(frozen=True)
 class GradientConfig(ConfigBase):
     """Trajectory gradients through the simulator with demonstration replay (DiffMimic-style,
-    short windows as in SHAC without a critic)."""
+    in windows of about a second that continue the worlds' state, as SHAC's do)."""
 
     worlds: int = 32
-    """worlds per gradient window (32 x 4 decisions: 128 environment steps per update; measured
-    on mocap/walk.bvh: 64 worlds reach the same pose error with fewer updates per second but
-    need 1.5x the environment steps to first walk 10 s without falling)"""
-    horizon: int = 4
-    """decisions per gradient window (each window continues the worlds' previous state)"""
+    """worlds per gradient window"""
+    horizon: int | None = None
+    """decisions per gradient window (each window continues the worlds' previous state); None:
+    about one second (the walker at 15 Hz: 15; humanoid3d at 30 Hz: 30). Measured on humanoid3d's
+    walk (human-strength drives): windows of 4, 8, 16, 32 decisions first walked every validation
+    start after -, -, 102k, 45k environment steps; 32 kept it for every validation from 184k on"""
     lr: float = 1e-3
     lr_final: float = 1e-4
     """cosine decay of the learning rate to this over the run"""
     grad_clip: float = 1.0
     """global norm to which the policy gradient is clipped"""
-    max_env_steps: int = 100_000
-    """stop after this many environment steps (decisions of all worlds)"""
-    max_minutes: float = 28.0
+    max_env_steps: int = 2_000_000
+    """stop after this many environment steps (decisions of all worlds) at the latest"""
+    max_minutes: float = 45.0
     """... or after this much wall time"""
+    stop_after: int = 10
+    """stop earlier once this many validations in a row had every start walking and a pose
+    error within ``stop_spread`` of their best (0: train the whole budget)"""
+    stop_spread: float = 1.3
+    """the factor that the pose errors of those validations stay within"""
     eval_every: int = 20
     """iterations between validations (``diffwalk.evaluation``: 16 phase starts with action noise)"""
     eval_seconds: float = 10.0
@@ -238,11 +248,22 @@ class GradientConfig(ConfigBase):
         _positive(n, "action_noise", self.action_noise, allow_zero=True)
         if isinstance(self.ema, bool) or not isinstance(self.ema, (int, float)) or not 0.0 <= self.ema < 1.0:
             raise ConfigError(f"{n}.ema: must be in [0, 1), got {self.ema!r}")
-        for k in ("worlds", "horizon", "max_env_steps", "eval_every", "checkpoint_every"):
+        for k in ("worlds", "max_env_steps", "eval_every", "checkpoint_every"):
             _positive(n, k, getattr(self, k), integer=True)
+        _positive(n, "stop_after", self.stop_after, integer=True, allow_zero=True)
+        if isinstance(self.stop_spread, bool) or not isinstance(self.stop_spread, (int, float)) or self.stop_spread < 1:
+            raise ConfigError(f"{n}.stop_spread: must be >= 1, got {self.stop_spread!r}")
+        if self.horizon is not None:
+            _positive(n, "horizon", self.horizon, integer=True)
         for k in ("lr", "lr_final", "grad_clip", "max_minutes", "eval_seconds"):
             _positive(n, k, getattr(self, k))
         _positive(n, "weight_decay", self.weight_decay, allow_zero=True)
+
+    def for_env(self, env: EnvConfig) -> "GradientConfig":
+        """the window length a control rate implies where this leaves it to it (about 1 s)"""
+        if self.horizon is not None:
+            return self
+        return dataclasses.replace(self, horizon=max(1, int(round(1.0 / env.decision_seconds))))
 
 
 @dataclass(frozen=True)
@@ -287,6 +308,10 @@ class EvalConfig(ConfigBase):
     the validation (placed between the test's)"""
     validation_noise: float = 0.05
     """Gaussian action noise of the validation rollouts (their own seed)"""
+    validation_push_n_per_kg: float = 0.0
+    """a push of this force per kg of the character for 0.2 s, in a random horizontal direction at
+    a random time, in every validation rollout (0: none): the kept policy is then the one that
+    survives pushes too"""
     fall_height_m: float | None = None
     """a fall: the root below this height [m] (None: half its rest height) or a part that may
     not touch the ground on it"""
@@ -300,6 +325,7 @@ class EvalConfig(ConfigBase):
         _positive(n, "preview_frames", self.preview_frames, integer=True)
         _positive(n, "starts", self.starts, integer=True)
         _positive(n, "validation_noise", self.validation_noise, allow_zero=True)
+        _positive(n, "validation_push_n_per_kg", self.validation_push_n_per_kg, allow_zero=True)
         if self.fall_height_m is not None:
             _positive(n, "fall_height_m", self.fall_height_m)
 
@@ -325,10 +351,15 @@ class RandomizeConfig(ConfigBase):
     """range of the ground damping factor (log-uniform)"""
     friction: tuple[float, float] = (1.0, 1.0)
     """range of the friction factor (uniform)"""
+    start_offset_m: float = 0.0
+    """episodes start with the root moved horizontally by up to this much from the reference's
+    (uniform in the disc), so that the policy learns to return to the path"""
+    start_velocity_m_s: float = 0.0
+    """... and with Gaussian noise of this standard deviation on the root's velocity"""
 
     def __post_init__(self):
         n = type(self).__name__
-        for k in ("push_rate", "push_max_n_per_kg", "observation_noise"):
+        for k in ("push_rate", "push_max_n_per_kg", "observation_noise", "start_offset_m", "start_velocity_m_s"):
             _positive(n, k, getattr(self, k), allow_zero=True)
         _positive(n, "push_seconds", self.push_seconds)
         for k in ("mass", "contact_stiffness", "contact_damping", "friction"):
@@ -345,6 +376,10 @@ class RandomizeConfig(ConfigBase):
     @property
     def pushes(self) -> bool:
         return self.push_rate > 0 and self.push_max_n_per_kg > 0
+
+    @property
+    def starts(self) -> bool:
+        return self.start_offset_m > 0 or self.start_velocity_m_s > 0
 
 
 @dataclass(frozen=True)

@@ -77,6 +77,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace files in an existing --out")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--seed", type=int, default=None, help="random seed of training (default 0)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                        help="one run per seed in --out/seed-<s>, and their distribution in --out/seeds.md")
     parser.add_argument("--steps", type=int, default=None, help="environment-step budget of each method")
     parser.add_argument("--minutes", type=float, default=None, help="wall-time budget of each method")
     parser.add_argument("--config", default=None, help="a YAML configuration file (see config.yaml of a run)")
@@ -212,6 +214,10 @@ def run(args) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    if getattr(args, "seeds", None):
+        from .seeds import run_seeds
+
+        return run_seeds(args, run)
     t_run = time.perf_counter()
     from ..character import load_character
     from ..motion.reference import Reference
@@ -229,7 +235,8 @@ def run(args) -> int:
             raise FileNotFoundError(f"{cfg.clip}: no such file")
         out = None
     art = load_character(cfg.character).with_strength(cfg.strength)
-    cfg = dataclasses.replace(cfg, env=cfg.env.for_character(art))
+    env_cfg = cfg.env.for_character(art)
+    cfg = dataclasses.replace(cfg, env=env_cfg, gradient=cfg.gradient.for_env(env_cfg))
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2**32))
@@ -306,13 +313,17 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
             blob = {**ckpt_prev, **blob}
         _atomic_torch_save(blob, out / "checkpoint.pt")
         _atomic_torch_save(state["policy"], out / "policy_last.pt")
+        _write_history(out, {"gradient": state["history"]})  # to follow a long run
+
+    def stop_fn(history):
+        return stable(history, g.stop_after, g.stop_spread)
 
     t0 = time.perf_counter()
     state = train(env, policy=policy, horizon=g.horizon, lr=g.lr, lr_final=g.lr_final, grad_clip=g.grad_clip,
                   weight_decay=g.weight_decay, max_env_steps=g.max_env_steps, max_minutes=g.max_minutes,
                   progress_fn=writer, eval_fn=maybe_eval, eval_every=1, checkpoint_fn=save,
                   checkpoint_every=g.checkpoint_every, resume=resume, action_noise=g.action_noise,
-                  seed=cfg.seed, critic=critic, ema=g.ema,
+                  seed=cfg.seed, critic=critic, ema=g.ema, stop_fn=stop_fn if g.stop_after else None,
                   log=lambda s: writer.bar.write(s, file=sys.stderr))
     writer.close()
     train_seconds = time.perf_counter() - t0
@@ -333,9 +344,20 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     env.close()
     validate.close()
     return {"policy": policy, "last_policy": last_policy, "history": state["history"], "best_validation": best["metrics"],
+            "stopped_early": bool(state.get("stopped_early")),
             "env_steps": int(state["env_steps"]), "train_wall_seconds": float(state["wall_seconds"]),
             "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds,
             "pushes": getattr(env.randomizer, "pushes", 0)}
+
+
+def stable(history: list[dict], count: int, spread: float) -> bool:
+    """the last ``count`` validations each had every start walking and pose errors within a
+    factor ``spread`` of one another"""
+    vals = [m for m in history if "val/score" in m][-count:] if count else []
+    if count <= 0 or len(vals) < count:
+        return False
+    pe = [m["val/pose_error_m"] for m in vals]
+    return all(m["val/starts_without_fall"] >= 1.0 for m in vals) and max(pe) <= spread * min(pe)
 
 
 def _existing_ckpt(out: Path):
@@ -439,6 +461,7 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
             sec["last_iterate"] = _headline(last)
             sec["skipped_batches"] = r["skipped_batches"]
             sec["training_pushes"] = r.get("pushes", 0)
+            sec["stopped_early"] = r.get("stopped_early", False)
         summary[method] = sec
     pm = summary[primary]
     for k in list(_headline(pm["test"])) + ["time/env_steps", "time/wall_seconds"]:

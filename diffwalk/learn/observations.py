@@ -41,7 +41,7 @@ import torch
 from ..character import Articulation
 from ..rewards.quat import heading_frame, quat_conj, quat_mul, quat_rotate, rotate_z_inv
 from ..sim.model import contact_points
-from .kinematics import LevelKinematics
+from ..sim.kinematics_op import WarpKinematics
 
 
 def observation_size(art: Articulation) -> int:
@@ -71,7 +71,7 @@ class Observer:
         the offset to the reference's root is observed as zero"""
         self.art = art
         self.dtype = dtype
-        self.kin = LevelKinematics(art, dtype=dtype)
+        self.kin = WarpKinematics(art, dtype=dtype)
         cb, cl, cr = contact_points(art)
         self.cp_body = torch.as_tensor(cb, dtype=torch.long)
         self.cp_local = torch.tensor(cl, dtype=dtype)

@@ -51,7 +51,9 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
           checkpoint_fn: Callable[[dict], None] | None = None, checkpoint_every: int = 25,
           resume: dict | None = None, log: Callable[[str], None] | None = None, action_noise: float = 0.0,
           seed: int = 0, critic: Critic | None = None, gamma: float = 0.95, lam: float = 0.95,
-          critic_lr: float = 1e-3, critic_iters: int = 8, fall_penalty: float = 1.0, ema: float = 0.0) -> dict:
+          critic_lr: float = 1e-3, critic_iters: int = 16, fall_penalty: float = 1.0, ema: float = 0.0,
+          critic_warmup: int = 100, target_alpha: float = 0.2,
+          stop_fn: Callable[[list[dict]], bool] | None = None) -> dict:
     """Train ``policy`` on ``env``; returns the final training state (see :func:`_state`).
 
     ``resume``: a state from a checkpoint (policy, optimizer, env, counters, history).
@@ -60,10 +62,15 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     ``action_noise``: standard deviation of Gaussian noise added to the training worlds' actions
     (a perturbation the policy learns to correct; the gradient flows through it unchanged).
     ``critic``: SHAC's terminal value: the window's objective becomes
-    ``sum_t gamma^t l_t + gamma^H C(s_H)`` (divided by H), C fitted after every window to
-    TD(lambda) targets of the losses, ``fall_penalty`` at a termination.
+    ``sum_t gamma^t l_t + w gamma^H C'(s_H)`` (divided by H), C fitted after every window to
+    TD(lambda) targets of the losses (``fall_penalty`` at a termination) bootstrapped with the
+    target critic C' (Polyak ``target_alpha``), in ``critic_iters`` minibatch steps; the weight
+    w rises from 0 to 1 over the first ``critic_warmup`` iterations (an untrained critic's
+    gradient is noise).
     ``ema`` > 0: Polyak averaging of the weights after every iteration; ``eval_fn`` sees the
     average, which the returned state holds as ``ema_policy`` (None without).
+    ``stop_fn(history) -> bool``: checked after every iteration; True ends training (the state's
+    ``stopped_early`` says so).
     """
     log = log or (lambda s: print(s, file=sys.stderr))
     opt = torch.optim.Adam(policy.parameters(), lr=lr, weight_decay=weight_decay)
@@ -71,6 +78,13 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     history: list[dict] = []
     noise_gen = torch.Generator().manual_seed(int(seed) + 12345)
     copt = torch.optim.Adam(critic.parameters(), lr=critic_lr) if critic is not None else None
+    target = None
+    if critic is not None:
+        import copy
+
+        target = copy.deepcopy(critic)
+        for p_ in target.parameters():
+            p_.requires_grad_(False)
     if resume is not None:
         policy.load_state_dict(resume["policy"])
         opt.load_state_dict(resume["optimizer"])
@@ -83,6 +97,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if critic is not None:
             critic.load_state_dict(resume["critic"])
             copt.load_state_dict(resume["critic_optimizer"])
+            target.load_state_dict(resume.get("target_critic", resume["critic"]))
     avg = None
     if ema > 0:
         import copy
@@ -106,10 +121,13 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if critic is not None:
             st["critic"] = critic.state_dict()
             st["critic_optimizer"] = copt.state_dict()
+            st["target_critic"] = target.state_dict()
         st["ema_policy"] = None if avg is None else avg.state_dict()
+        st["stopped_early"] = stopped
         return st
 
-    while env_steps < max_env_steps and wall() < max_minutes * 60.0:
+    stopped = bool(resume.get("stopped_early", False)) if resume is not None else False
+    while env_steps < max_env_steps and wall() < max_minutes * 60.0 and not stopped:
         cur_lr = _lr_at(lr, lr_final, env_steps / max_env_steps)
         for g in opt.param_groups:
             g["lr"] = cur_lr
@@ -140,7 +158,8 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if critic is not None:
             obs_end = env.observe()
             obs_seen.append(obs_end.detach())
-            total = total + gamma ** horizon * critic(policy.norm(obs_end)).mean()
+            weight = min(1.0, it / max(critic_warmup, 1))
+            total = total + weight * gamma ** horizon * target(policy.norm(obs_end)).mean()
         loss = total / horizon
         opt.zero_grad(set_to_none=True)
         ok = bool(torch.isfinite(loss))
@@ -160,7 +179,11 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
                 f"batch skipped ({skipped} so far); the policy is unchanged")
         closs = float("nan")
         if critic is not None and ok:
-            closs = _fit_critic(critic, copt, policy, obs_seen, losses, dones, gamma, lam, fall_penalty, critic_iters)
+            closs = _fit_critic(critic, target, copt, policy, obs_seen, losses, dones, gamma, lam, fall_penalty,
+                                critic_iters)
+            with torch.no_grad():
+                for pt, pc in zip(target.parameters(), critic.parameters()):
+                    pt.mul_(target_alpha).add_(pc.detach(), alpha=1.0 - target_alpha)
             obs_seen = obs_seen[:-1]
         elif critic is not None:
             obs_seen = obs_seen[:-1]
@@ -198,6 +221,8 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         history.append(m)
         if progress_fn is not None:
             progress_fn(env_steps, m)
+        if stop_fn is not None and stop_fn(history):
+            stopped = True
         if checkpoint_fn is not None and it % checkpoint_every == 0:
             checkpoint_fn(state())
     final = state()
@@ -206,13 +231,14 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     return final
 
 
-def _fit_critic(critic: Critic, copt, policy: MLPPolicy, obs_seen: list, losses: list, dones: list, gamma: float,
-                lam: float, fall_penalty: float, iters: int) -> float:
-    """TD(lambda) targets of the window's losses, then ``iters`` full-batch Adam steps"""
+def _fit_critic(critic: Critic, target: Critic, copt, policy: MLPPolicy, obs_seen: list, losses: list,
+                dones: list, gamma: float, lam: float, fall_penalty: float, iters: int, minibatches: int = 4) -> float:
+    """TD(lambda) targets of the window's losses (bootstrapped with the target critic), then
+    ``iters`` Adam steps on random minibatches"""
     H = len(losses)
     with torch.no_grad():
         x = policy.norm(torch.stack(obs_seen))  # (H + 1, W, D)
-        v = critic(x)  # (H + 1, W)
+        v = target(x)  # (H + 1, W)
         G = torch.zeros_like(v[:H])
         nxt = v[H]
         for t in range(H - 1, -1, -1):
@@ -224,9 +250,12 @@ def _fit_critic(critic: Critic, copt, policy: MLPPolicy, obs_seen: list, losses:
         ok = torch.isfinite(ys) & torch.isfinite(xs).all(1)
         xs, ys = xs[ok], ys[ok]
     last = float("nan")
+    n = len(ys)
+    size = max(n // minibatches, 1)
     for _ in range(iters):
+        idx = torch.randperm(n)[:size]
         copt.zero_grad(set_to_none=True)
-        lv = ((critic(xs) - ys) ** 2).mean()
+        lv = ((critic(xs[idx]) - ys[idx]) ** 2).mean()
         lv.backward()
         torch.nn.utils.clip_grad_norm_(critic.parameters(), 1.0)
         copt.step()

@@ -14,7 +14,7 @@ Examples::
     diffwalk retarget clip.bvh --character ybot -o ref.npz --map mocap/maps/smpl.yaml --format json
 
 Bad input (a broken clip, joints that cannot be mapped, an existing output without
-``--force``) exits with status 2 and writes nothing.
+``--overwrite``) exits with status 2 and writes nothing.
 """
 
 from __future__ import annotations
@@ -48,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--units", default="auto",
                         help=f"BVH length unit: auto, {', '.join(UNITS)} or metres per unit")
     parser.add_argument("--up", choices=("auto", "y", "z"), default="auto", help="BVH up axis")
-    parser.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    parser.add_argument("--overwrite", "--force", dest="overwrite", action="store_true",
+                        help="replace existing outputs (the word every command uses)")
     parser.add_argument("--format", choices=("text", "json"), default="text",
                         help="output format of the report (default: text)")
 
@@ -91,8 +92,8 @@ def run(args: argparse.Namespace) -> int:
     for path in (out, bvh):
         if path is None:
             continue
-        if path.exists() and not args.force:
-            raise MotionError(f"{path}: exists; pass --force to overwrite it")
+        if path.exists() and not args.overwrite:
+            raise MotionError(f"{path}: exists; pass --overwrite to replace it")
         if not path.parent.is_dir():
             raise MotionError(f"{path}: no such directory {path.parent}")
     if bvh is not None and bvh.resolve() == out.resolve():

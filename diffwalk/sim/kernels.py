@@ -641,6 +641,7 @@ def _make_kernels(dtype, layout: str):
         nv = model.dof_body.shape[0]
         nj = model.joint_body.shape[0]
         h = model.h
+        base0 = 3 * nv
         for d in range(nv):
             t = applied_drive(w, model, scr, d)
             effort_out[w, d] += t * h
@@ -650,20 +651,23 @@ def _make_kernels(dtype, layout: str):
             b = model.joint_body[j]
             e0 = model.body_dof_start[b]
             n2 = dtype(0.0)
+            c2 = dtype(0.0)
             power = dtype(0.0)
             for e in range(e0, e0 + model.body_dof_count[b]):
                 t = applied_drive(w, model, scr, e)
                 n2 += t * t
+                c2 += scr.drive_tau[w, e] * scr.drive_tau[w, e]
                 power += t * qd_new[w, e]
             n = wp.sqrt(n2)
-            base = 3 * nv
+            effort_out[w, base0 + 4 * nj + j] = wp.max(effort_out[w, base0 + 4 * nj + j], wp.sqrt(c2))
+            base = base0
             effort_out[w, base + j] += wp.abs(power) * h
             effort_out[w, base + nj + j] = wp.max(effort_out[w, base + nj + j], n)
             fm = strength_in[w, j] * model.joint_max_force[j]
             if fm > dtype(0.0) and n >= dtype(0.95) * fm:
                 effort_out[w, base + 2 * nj + j] += h
             effort_out[w, base + 3 * nj + j] += n2 * h
-        effort_out[w, 3 * nv + 4 * nj] += h
+        effort_out[w, base0 + 5 * nj] += h
 
     @wp.kernel(enable_backward=False, module="unique", module_options=_OPTIONS)
     def multi_step_kernel(

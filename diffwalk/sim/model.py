@@ -512,8 +512,8 @@ class Simulator:
 
 
 def effort_size(model: Model) -> int:
-    """columns of an effort array: 3 per dof, 4 per driven joint and the time"""
-    return 3 * model.dof_count + 4 * max(model.joint_count, 1) + 1
+    """columns of an effort array: 3 per dof, 5 per driven joint and the time"""
+    return 3 * model.dof_count + 5 * max(model.joint_count, 1) + 1
 
 
 @dataclass
@@ -536,6 +536,10 @@ class Effort:
     """time each joint's torque norm was at 95 % of its limit or more [s], (W, nj)"""
     joint_square: np.ndarray
     """time integral of the squared norm of each joint's torques [N^2 m^2 s], (W, nj)"""
+    joint_peak_commanded: np.ndarray
+    """largest norm of each joint's drive torques as the drive law commands them at a substep's
+    start state, at most the joint's limit [N m], (W, nj); the torque as applied (``joint_peak``)
+    is that law at the substep's new velocity, and an impact in the substep can raise it above"""
     seconds: np.ndarray
     """time covered [s], (W,)"""
 
@@ -546,4 +550,5 @@ class Effort:
         b = 3 * nv
         return cls(impulse=a[:, :nv], square=a[:, nv:2 * nv], peak=a[:, 2 * nv:b], work=a[:, b:b + nj],
                    joint_peak=a[:, b + nj:b + 2 * nj], at_limit=a[:, b + 2 * nj:b + 3 * nj],
-                   joint_square=a[:, b + 3 * nj:b + 4 * nj], seconds=a[:, b + 4 * nj])
+                   joint_square=a[:, b + 3 * nj:b + 4 * nj], joint_peak_commanded=a[:, b + 4 * nj:b + 5 * nj],
+                   seconds=a[:, b + 5 * nj])
