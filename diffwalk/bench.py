@@ -397,13 +397,13 @@ def bench_sim(character: str = "walker", device: str = "cpu", worlds=(1, 64, 102
 
 def add_arguments(parser) -> None:
     parser.add_argument("what", choices=("sim",), help="what to benchmark")
-    parser.add_argument("--format", choices=("text", "json"), default="text")
+    parser.add_argument("--format", choices=("text", "json"), default="text", help="output format (json: one object per world count)")
     parser.add_argument("--device", default="cpu", help="Warp device (cpu, cuda:0); MuJoCo always runs on the CPU")
     parser.add_argument("--worlds", type=int, nargs="+", default=[1, 64, 1024], help="world counts")
     parser.add_argument("--steps", type=int, default=10,
                         help="control steps (75 Hz) per measurement, each of --substeps substeps")
     parser.add_argument("--substeps", type=int, default=8, help="substeps per control step (8: timestep 1/600 s)")
-    parser.add_argument("--character", default="walker")
+    parser.add_argument("--character", default="walker", help="built-in character or character file to simulate")
     parser.add_argument("--threads", type=int, default=1,
                         help="MuJoCo rollout threads (1: per-core comparison with Warp's single-threaded CPU launch)")
     parser.add_argument("--min-time", type=float, default=1.0,
@@ -414,7 +414,7 @@ def add_arguments(parser) -> None:
                         help="time MuJoCo on at most this many worlds and scale (its worlds are independent)")
     parser.add_argument("--integrator", default="Euler", choices=("Euler", "implicitfast"),
                         help="MuJoCo integrator (Euler is implicit in joint damping: stable at 1/600 s)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the drive-target offsets")
 
 
 def _check(args) -> None:

@@ -48,6 +48,22 @@ def _user_error_types():
     return tuple(types)
 
 
+def _brief_warnings() -> None:
+    """diffwalk's own warnings (a guessed unit that makes a skeleton implausibly tall) as one
+    line ``diffwalk: warning: ...`` on stderr; others as Python prints them"""
+    import warnings
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if category.__module__.startswith("diffwalk"):
+            print(f"diffwalk: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def _init_warp_quietly() -> None:
     """Warp's own start: without a CUDA driver its native library prints a warning on stderr at
     every run (a CPU machine is the normal case here), so that start's stderr is dropped"""
@@ -74,6 +90,7 @@ def _init_warp_quietly() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     _init_warp_quietly()
+    _brief_warnings()
     parser = argparse.ArgumentParser(prog="diffwalk", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -28,3 +28,24 @@ def test_a_missing_dependency_is_named_with_exit_2():
     r = run("retarget", "clip.bvh", "--character", "walker", "-o", "out.npz")
     assert r.returncode == 2
     assert "nlopt" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_every_option_of_every_command_has_help_text():
+    import argparse
+    import importlib
+
+    from diffwalk import cli
+
+    missing = []
+    for name, (modname, _help) in cli.COMMANDS.items():
+        parser = argparse.ArgumentParser()
+        importlib.import_module(modname).add_arguments(parser)
+        stack = [(name, parser)]
+        while stack:
+            where, p = stack.pop()
+            for a in p._actions:
+                if isinstance(a, argparse._SubParsersAction):
+                    stack += [(f"{where} {n}", sp) for n, sp in a.choices.items()]
+                elif not a.help and a.dest != "help":
+                    missing.append(f"{where} {'/'.join(a.option_strings) or a.dest}")
+    assert not missing, missing

@@ -100,6 +100,7 @@ def test_a_push_changes_the_momentum_by_its_impulse(walker):
 
 def test_randomised_worlds_get_pushes_and_their_own_model(walker, env):
     cfg = RandomizeConfig(push_rate=2.0, push_max_n_per_kg=4.0, mass=(0.8, 1.2), contact_stiffness=(0.3, 3.0),
+                          contact_damping=(1.0, 1.0), start_offset_m=0.0, start_velocity_m_s=0.0,
                           friction=(0.5, 1.5), observation_noise=0.05)
     e = ImitationEnv(walker, env.playback, worlds=8, seed=1, sim_threads=1, randomize=cfg)
     sc = e.scale.numpy()

@@ -133,6 +133,27 @@ def test_resume_continues_from_checkpoint(tmp_path):
     assert len(rows) == 1 + 16 // 8  # header + one row per iteration (4 worlds x 2 decisions)
 
 
+def test_a_hostile_checkpoint_is_refused_and_nothing_is_lost(tmp_path, capsys):
+    import pickle
+
+    b = tmp_path / "b"
+    assert main(["imitate", CLIP, "--out", str(b), "--steps", "8", "--no-robustness"] + TINY) == 0
+    ran = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(ran), "w"))
+
+    (b / "checkpoint.pt").write_bytes(pickle.dumps({"policy": Payload()}))
+    before = {p.name: p.read_bytes() for p in b.iterdir() if p.is_file()}
+    capsys.readouterr()
+    assert main(["imitate", CLIP, "--out", str(b), "--resume", "--steps", "16", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "checkpoint.pt: not a diffwalk checkpoint" in err and len(err.splitlines()) == 1
+    assert not ran.exists()
+    assert {p.name: p.read_bytes() for p in b.iterdir() if p.is_file()} == before
+
+
 def test_same_seed_same_result(walker, playback):
     p1, s1 = _tiny_train(walker, playback, seed=3)
     p2, s2 = _tiny_train(walker, playback, seed=3)
@@ -185,7 +206,7 @@ def test_both_methods_in_one_run(tmp_path):
     sb3_dirs = set(glob.glob(f"{tempfile.gettempdir()}/SB3-*"))
     assert main(["imitate", CLIP, "--method", "both", "--out", str(out), "--steps", "32"] + TINY + ppo) == 0
     assert set(glob.glob(f"{tempfile.gettempdir()}/SB3-*")) == sb3_dirs  # nothing left in /tmp
-    for f in OUTPUTS + ("ppo_policy.pt", "ppo_checkpoint.zip", "ppo_motion.bvh"):
+    for f in OUTPUTS + ("ppo_policy.pt", "ppo_checkpoint.pt", "ppo_motion.bvh"):
         assert (out / f).is_file(), f
     m = json.loads((out / "metrics.json").read_text())
     assert m["gradient"]["time/env_steps"] == 32 and m["ppo"]["time/env_steps"] >= 32
@@ -196,6 +217,33 @@ def test_both_methods_in_one_run(tmp_path):
     assert any((out / "tensorboard" / "ppo").iterdir())
     methods = {r.split(",")[0] for r in (out / "history.csv").read_text().strip().splitlines()[1:]}
     assert methods == {"gradient", "ppo"}
+
+
+def test_ppo_resumes_from_a_weights_only_checkpoint_and_refuses_a_hostile_one(tmp_path, capsys):
+    import pickle
+
+    out = tmp_path / "ppo"
+    ppo = ["--method", "ppo", "--no-robustness", "--set", "ppo.worlds=4", "--set", "ppo.n_steps=4",
+           "--set", "ppo.batch_size=16", "--set", "ppo.eval_every_steps=16", "--set", "ppo.n_epochs=1"]
+    assert main(["imitate", CLIP, "--out", str(out), "--steps", "16"] + TINY + ppo) == 0
+    st = torch.load(out / "ppo_checkpoint.pt", weights_only=True)  # plain data: no pickled code
+    assert st["num_timesteps"] == 16 and st["obs_rms"]["count"] > 1
+    assert main(["imitate", CLIP, "--out", str(out), "--resume", "--steps", "32", "--no-progress"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["ppo"]["time/env_steps"] == 32
+    st2 = torch.load(out / "ppo_checkpoint.pt", weights_only=True)
+    assert len(st2["history"]) > len(st["history"]) and st2["obs_rms"]["count"] > st["obs_rms"]["count"]
+    ran = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(ran), "w"))
+
+    (out / "ppo_checkpoint.pt").write_bytes(pickle.dumps({"format": Payload()}))
+    capsys.readouterr()
+    assert main(["imitate", CLIP, "--out", str(out), "--resume", "--steps", "48", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot resume PPO" in err and len(err.splitlines()) == 1 and not ran.exists()
 
 
 def test_quick_config_is_small():
@@ -236,6 +284,47 @@ def test_find_cycle_of_a_non_looping_reference(walker, playback):
     assert b - a == n  # one cycle, not two or three
     pb2 = make_playback(ref, walker)
     assert pb2.cycle == (a, b) and abs(pb2.period - (b - a) / playback.hz) < 1.0 / playback.hz
+
+
+def _brute_force_cycle(ref, min_seconds=0.8, velocity_weight=0.01, shortest_within=1.5):
+    """find_cycle's rule over the whole T x T matrix of pose differences"""
+    from diffwalk.learn.playback import _pose_features
+
+    f, v = _pose_features(ref)
+    T, gap = len(f), max(1, int(round(min_seconds * ref.fps)))
+    d = ((f[:, None] - f[None]) ** 2).sum(-1) + velocity_weight * ((v[:, None] - v[None]) ** 2).sum(-1)
+    i, j = np.meshgrid(np.arange(T), np.arange(T), indexing="ij")
+    d = np.where(j - i >= gap, d, np.inf)
+    L = int(np.where(d <= shortest_within * float(d.min()) + 1e-4, j - i, T).min())
+    a, b = np.unravel_index(int(np.argmin(np.where((j - i >= L) & (j - i <= 1.25 * L), d, np.inf))), d.shape)
+    return int(a), int(b)
+
+
+def _noisy_walk(playback, frames, seed):
+    n = playback.frames
+    k = torch.arange(7, 7 + frames) % (3 * n)
+    r = playback.at(k)
+    rng = np.random.default_rng(seed)
+    body = r["body_pos"].double().numpy() + rng.normal(0, 0.01, r["body_pos"].shape)
+    return Reference(character="walker", q=r["q"].double().numpy(), qd=r["qd"].double().numpy(), body_pos=body,
+                     contacts=np.zeros((frames, 0), bool), contact_bodies=(), fps=playback.hz, loop=False)
+
+
+def test_find_cycle_equals_the_whole_matrix_rule_and_needs_little_memory(playback):
+    import tracemalloc
+
+    from diffwalk.learn.playback import find_cycle
+
+    for seed, frames in ((0, 2 * playback.frames + 17), (1, 3 * playback.frames)):
+        ref = _noisy_walk(playback, frames, seed)
+        assert find_cycle(ref) == _brute_force_cycle(ref)
+    # 20,000 frames (4.4 minutes at 75 Hz): the whole matrix would be 3.2 GB per array
+    big = _noisy_walk(playback, 20_000, 2)
+    tracemalloc.start()
+    a, b = find_cycle(big)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 200e6 and 0.8 <= (b - a) / playback.hz <= 6.0
 
 
 def test_seeds_run_and_summary(tmp_path):
@@ -292,9 +381,9 @@ def test_stable_validations_stop_training(walker, playback):
 
     ok = {"val/score": 1.0, "val/starts_without_fall": 1.0, "val/pose_error_m": 0.010}
     hist = [{"train/loss": 1.0}] + [dict(ok) for _ in range(3)]
-    assert stable(hist, 3, 1.3) and not stable(hist, 4, 1.3) and not stable(hist, 0, 1.3)
-    assert not stable(hist[:-1] + [dict(ok, **{"val/starts_without_fall": 0.9375})], 3, 1.3)
-    assert not stable(hist[:-1] + [dict(ok, **{"val/pose_error_m": 0.02})], 3, 1.3)
+    assert stable(hist, 3, 0.03) and not stable(hist, 4, 0.03) and not stable(hist, 0, 0.03)
+    assert not stable(hist[:-1] + [dict(ok, **{"val/starts_without_fall": 0.9375})], 3, 0.03)
+    assert not stable(hist[:-1] + [dict(ok, **{"val/pose_error_m": 0.04})], 3, 0.03)
     # train() stops when stop_fn says so, and says so in its state
     _, s = _tiny_train(walker, playback, seed=0, steps=64, stop_fn=lambda h: len(h) >= 2)
     assert s["stopped_early"] and s["env_steps"] == 2 * 4 * 2

@@ -377,3 +377,29 @@ def test_unsupported_mjcf_errors_name_file_and_element(tmp_path, case):
     assert msg.startswith(f"{f}: line "), msg
     assert element in msg and word in msg, msg
 
+
+
+HOSTILE = {
+    # "billion laughs": nested entities that expand to gigabytes
+    "entity expansion": '<?xml version="1.0"?>\n<!DOCTYPE mujoco [\n<!ENTITY a "aaaaaaaaaa">\n'
+                        + "".join(f'<!ENTITY {c} "{("&" + p + ";") * 10}">\n' for p, c in zip("abcdefgh", "bcdefghi"))
+                        + ']>\n<mujoco model="&i;"><worldbody/></mujoco>\n',
+    # an external entity: a file of the machine read into the model
+    "external entity": '<?xml version="1.0"?>\n<!DOCTYPE mujoco [<!ENTITY x SYSTEM "file:///etc/passwd">]>\n'
+                       '<mujoco model="&x;"><worldbody/></mujoco>\n',
+    "external DTD": '<?xml version="1.0"?>\n<!DOCTYPE mujoco SYSTEM "http://example.com/evil.dtd">\n'
+                    '<mujoco><worldbody/></mujoco>\n',
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_hostile_xml_is_refused_fast_with_a_clear_error(tmp_path, case, capsys):
+    from diffwalk.cli import main
+
+    f = tmp_path / "hostile.xml"
+    f.write_text(HOSTILE[case])
+    with pytest.raises(CharacterError, match=r"line \d+: a DOCTYPE or entity declaration"):  # before any expansion
+        load_mjcf(f)
+    assert main(["character", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "DOCTYPE" in err and len(err.splitlines()) == 1

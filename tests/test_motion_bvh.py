@@ -21,6 +21,7 @@ from diffwalk.motion.axes import file_to_world
 from diffwalk.motion.rotations import quat_angle
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "mocap"
+MOCAP = Path(__file__).resolve().parents[1] / "mocap"
 BVH_FILES = sorted(SHARED.glob("*/*.bvh"))
 DEEPMIMIC_FILES = sorted(SHARED.glob("deepmimic/humanoid3d_*.txt"))
 needs_shared = pytest.mark.skipif(not BVH_FILES, reason=f"{SHARED} is absent")
@@ -160,7 +161,7 @@ def test_units_and_up_options():
     assert np.allclose(metres.world_positions(), 100.0 * auto.world_positions())
     assert np.allclose(read_bvh(path, units=0.01).world_positions(), auto.world_positions())
     assert np.allclose(read_bvh(path, units="0.01").world_positions(), auto.world_positions())
-    z_up = read_bvh(path, up="z")  # taken as Z-up: file axes are world axes
+    z_up = read_bvh(path, up="z", units="cm")  # taken as Z-up: file axes are world axes
     m = file_to_world("y")
     assert np.allclose(z_up.world_positions() @ m.T, auto.world_positions())
     for bad in ("furlong", -1.0, 0.0, "nan"):
@@ -178,9 +179,39 @@ def test_unit_guess_rule():
     assert guess_units(170.0) == "cm"
     assert guess_units(1700.0) == "mm"
     assert guess_units(0.0) == "cm"
-    # the boundaries the docstring states: 6.7, 67 and 506 file units
-    assert [guess_units(h) for h in (6.6, 6.8, 66.0, 68.0, 500.0, 512.0)] == \
-        ["m", "cmu", "cmu", "cm", "cm", "mm"]
+    assert guess_units(67.0) == "inch"  # a 1.7 m person in inches (CMU units would make 3.8 m)
+    # the boundaries the docstring states: 6.7, 42.3, 100.4 and 506 file units
+    assert [guess_units(h) for h in (6.6, 6.8, 42.0, 42.6, 100.0, 100.8, 500.0, 512.0)] == \
+        ["m", "cmu", "cmu", "inch", "inch", "cm", "cm", "mm"]
+
+
+@pytest.mark.parametrize("units", ["m", "cm", "mm", "inch", "cmu"])
+def test_every_common_unit_is_guessed_from_the_body_height(units, tmp_path):
+    import warnings
+
+    clip = read_bvh(MOCAP / "walk.bvh")
+    write_bvh(clip, tmp_path / "w.bvh", units=units)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a plausible height: no warning
+        back = read_bvh(tmp_path / "w.bvh")
+    assert back.units_scale == pytest.approx(UNITS[units])
+    np.testing.assert_allclose(back.world_positions(), clip.world_positions(), atol=1e-5)
+
+
+def test_an_implausible_height_warns_and_the_cli_says_so_in_one_line(tmp_path, capsys):
+    from diffwalk.cli import main
+    from diffwalk.motion import MotionWarning
+
+    clip = read_bvh(MOCAP / "walk.bvh")
+    write_bvh(clip, tmp_path / "giant.bvh", units=0.1)  # 16 file units: guessed as CMU units, 0.9 m
+    with pytest.warns(MotionWarning, match=r"0\.9\d m tall .*--units"):
+        read_bvh(tmp_path / "giant.bvh")
+    assert main(["inspect", str(tmp_path / "giant.bvh")]) == 0
+    out, err = capsys.readouterr()
+    assert "warning:" in out and err.count("diffwalk: warning:") == 1 and len(err.strip().splitlines()) == 1
+    assert main(["inspect", str(tmp_path / "giant.bvh"), "--units", "0.1"]) == 0  # given: no warning
+    out, err = capsys.readouterr()
+    assert "warning" not in out + err
 
 
 @needs_shared

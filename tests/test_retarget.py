@@ -94,6 +94,9 @@ def _result(path: str, character: str, seconds: float | None = None):
 def _check_quality(m: dict, keypoints: bool = True) -> None:
     assert m["limit_violations"] == 0
     assert m["foot_skate_m"]["mean"] <= 0.01
+    # (foot, frame) pairs and distinct frames: two feet can share a frame, a frame has at most two
+    sk = m["foot_skate_m"]
+    assert 0 < sk["frames"] <= sk["foot_frames"] <= 2 * sk["frames"]
     assert m["penetration_m"] <= 0.005
     assert m["contact_height_m"]["max"] <= 0.02  # contact frames are on the floor
     assert sum(m["contact_frames"].values()) > 0
@@ -165,6 +168,27 @@ def test_reference_save_load_round_trip(tmp_path):
     np.testing.assert_array_equal(back.contacts, ref.contacts)
     assert back.loop == ref.loop and back.fps == ref.fps and back.source == ref.source
     assert back.info["keypoint_error_m"] == ref.info["keypoint_error_m"]
+
+
+def test_a_reference_with_pickled_objects_is_refused_unread(tmp_path):
+    """np.load(allow_pickle=True) would run the pickle: an object array must be refused unread"""
+    import pickle
+
+    ref = _result(str(MOCAP / "walk.bvh"), "walker").reference
+    good = np.load(ref.save(tmp_path / "ref.npz"))
+    arrays = {k: good[k] for k in good.files}
+    ran = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(ran), "w"))
+
+    arrays["source"] = np.array([Payload()], dtype=object)
+    np.savez(tmp_path / "evil.npz", **arrays)
+    assert b"open" in pickle.dumps(Payload())
+    with pytest.raises(MotionError, match="cannot read reference: .*pickle"):
+        Reference.load(tmp_path / "evil.npz")
+    assert not ran.exists()
 
 
 # --------------------------------------------------------------------- the shared walks
@@ -289,12 +313,14 @@ def test_unmapped_joints_error_lists_them_and_the_parts(tmp_path, capsys):
         retarget(clip, "walker")
     msg = str(e.value)
     for word in ("thigh_l", "shin_r", "hand_l", "no known skeleton convention",
-                 "clip joints: bone_root", "character parts: hips, spine, chest, head", "--map"):
+                 "the clip's joints: bone_root", "the character's parts: hips, spine, chest, head", "--map"):
         assert word in msg
     out = tmp_path / "ref.npz"
     assert main(["retarget", str(tmp_path / "renamed.bvh"), "-o", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "thigh_l" in err and "character parts:" in err and len(err.strip().splitlines()) == 1
+    lines = err.strip().splitlines()  # a few short lines: what is missing, what there is, what to do
+    assert "thigh_l" in err and "character's parts:" in err and 3 <= len(lines) <= 6
+    assert all(len(line) <= 300 for line in lines) and "--map FILE" in lines[-1]
     assert not out.exists()
 
 
@@ -325,7 +351,7 @@ def test_user_map_with_parts_for_a_character_with_other_names(tmp_path):
         p["parent"] = rename.get(p["parent"], p["parent"])
     art = parse_character(data, "renamed walker")
     clip = read(MOCAP / "walk.bvh")
-    with pytest.raises(MotionError, match="character parts not found for thigh_l, shin_l"):
+    with pytest.raises(MotionError, match="character parts not found for: thigh_l, shin_l"):
         retarget(clip, art)
     path = _write_map(tmp_path / "m.yaml", prefix="")
     path.write_text(path.read_text() + "parts:\n  thigh_l: left_upper_leg\n  shin_l: left_lower_leg\n")
@@ -387,7 +413,7 @@ def test_cli_json(tmp_path, capsys):
     ("fps", "fps must be a positive number"),
     ("map", "cannot read the joint map"),
     ("one_frame", "at least 2"),
-    ("no_legs", "clip joints not found for thigh_l"),
+    ("no_legs", "clip joints not found for: thigh_l"),
 ])
 def test_broken_input_exits_2_with_one_line(case, words, tmp_path, capsys):
     walk = MOCAP / "walk.bvh"
@@ -417,7 +443,8 @@ def test_broken_input_exits_2_with_one_line(case, words, tmp_path, capsys):
         args[1] = str(tmp_path / "nolegs.bvh")
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
-    assert words in err and len(err.splitlines()) == 1, err
+    # one line; a joint that cannot be mapped gets a few (what is missing, what there is, --map)
+    assert words in err and len(err.splitlines()) == (5 if case == "no_legs" else 1), err
     if case == "exists":
         assert out.read_text() == "keep me"
     else:

@@ -105,3 +105,33 @@ def test_torch_kinematics(name):
     cp = kin(torch.tensor(advance(q, 1)))["com_pos"].numpy()
     cm = kin(torch.tensor(advance(q, -1)))["com_pos"].numpy()
     np.testing.assert_allclose(out["com_vel"].numpy(), (cp - cm) / (2 * h), atol=1e-6)
+
+
+def test_decision_sim_equals_the_torch_bridge(walker):
+    """the threaded decision step (recorded launches, two chunks) against TorchSim (one Warp tape):
+    the same states and the same gradients, twice (the second call replays the recordings)"""
+    from diffwalk.learn.simstep import DecisionSim
+
+    model = Model(walker, dtype="float64")
+    dsim = DecisionSim(model, substeps=4, frame_skip=2, physics_hz=75.0, threads=2)
+    tsim = TorchSim(model, substeps=8, dt=2.0 / 75.0)
+    rng = np.random.default_rng(1)
+    W = 3
+    q0 = torch.tensor(np.tile(walker.rest_q(), (W, 1)) - np.r_[0, 0, 0.001, np.zeros(walker.coord_count - 3)])
+    for _ in range(2):
+        qd0 = torch.tensor(rng.normal(scale=0.1, size=(W, walker.dof_count)))
+        tg = torch.tensor(rng.uniform(-0.2, 0.2, size=(W, walker.dof_count)))
+        st = torch.full((W, walker.joint_count), 0.7, dtype=torch.float64)
+        w = torch.tensor(rng.normal(size=(W, walker.coord_count)))
+        outs, grads = [], []
+        for step in (dsim.step, tsim.step):
+            a = [x.clone().requires_grad_(True) for x in (qd0, tg, st)]
+            q, qd = step(q0, a[0], a[1], a[2])
+            ((q * w).sum() + qd.sum()).backward()
+            outs.append((q.detach(), qd.detach()))
+            grads.append([x.grad for x in a])
+        for x, y in zip(outs[0], outs[1]):
+            torch.testing.assert_close(x, y, rtol=1e-12, atol=1e-12)
+        for x, y in zip(grads[0], grads[1]):
+            torch.testing.assert_close(x, y, rtol=1e-9, atol=1e-9)
+    dsim.close()

@@ -289,14 +289,24 @@ def _parse_xml(text: str, source: str) -> _Node:
         (stack[-1].children if stack else top).append(node)
         stack.append(node)
 
+    def refuse(*_args):  # entity expansion ("billion laughs") and external entities: no DTDs at all
+        raise CharacterError(f"{source}: line {parser.CurrentLineNumber}: a DOCTYPE or entity declaration; "
+                             "MJCF needs none and diffwalk refuses them (entity expansion, external files)")
+
     parser.StartElementHandler = start
     parser.EndElementHandler = lambda tag: stack.pop()
+    parser.StartDoctypeDeclHandler = refuse
+    parser.EntityDeclHandler = refuse
+    parser.ExternalEntityRefHandler = refuse
+    parser.SetParamEntityParsing(xml.parsers.expat.XML_PARAM_ENTITY_PARSING_NEVER)
     try:
         parser.Parse(text, True)
     except xml.parsers.expat.ExpatError as e:
         raise CharacterError(
             f"{source}: line {e.lineno}: not valid XML: {xml.parsers.expat.ErrorString(e.code)}"
         ) from None
+    if not top:
+        raise CharacterError(f"{source}: no XML element")
     if top[0].tag != "mujoco":
         raise CharacterError(f"{source}: line {top[0].line}: expected <mujoco> as the top element, got <{top[0].tag}>")
     return top[0]

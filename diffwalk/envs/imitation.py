@@ -250,12 +250,13 @@ class ImitationEnv:
         self.scale = scale
 
     def step(self, action: torch.Tensor, *, substates: bool = False, tau: torch.Tensor | None = None,
-             effort: bool = False) -> StepResult:
+             effort: bool = False, metrics: bool = True) -> StepResult:
         """one decision of every world (differentiable when the action or the state needs grad).
 
         ``tau``: external generalized forces (a push), (W, nv) held over the decision, or with
         ``substates`` (frame_skip, W, nv) per physics step; ``effort``: with ``substates``,
-        accumulate the drives' effort in ``sim`` (``sim.effort(W)``)."""
+        accumulate the drives' effort in ``sim`` (``sim.effort(W)``); ``metrics`` False: only
+        advance the worlds (no loss, reward or termination; an evaluation measures afterwards)."""
         target, strength = self.actions_to_control(action)
         subs = None
         if substates:
@@ -275,6 +276,9 @@ class ImitationEnv:
         self.k = self.k + self.cfg.frame_skip
         self.t = self.t + 1
         self._kin = None
+        if not metrics:
+            return StepResult(loss=None, terms={}, reward=None, pose_error=None, terminated=None, truncated=None,
+                              substates=subs)
         kin = self.kinematics()
         ref = self.ref(self.k)
         loss, terms = self.imitation_loss(kin, ref, action, target, strength)

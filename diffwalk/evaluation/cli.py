@@ -35,7 +35,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default=None, help="write the evaluation files here (default: RUN)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a robustness setting, e.g. --set robustness.push_max_n=800")
-    parser.add_argument("--format", choices=("text", "json"), default="text")
+    parser.add_argument("--format", choices=("text", "json"), default="text", help="output format")
     parser.add_argument("--no-progress", action="store_true", help="no progress lines")
 
 

@@ -144,7 +144,7 @@ def playback_rollout(policy: Callable[[torch.Tensor], torch.Tensor], env: Imitat
                     # the push's moment follows the root's rotation at the decision's start
                     full = push_generalized_force(art, env.q.detach(), pf)
                     tau = torch.where(torch.as_tensor(on)[:, :, None], full[None], tau)
-            r = env.step(a, substates=True, tau=tau, effort=effort)
+            r = env.step(a, substates=True, tau=tau, effort=effort, metrics=False)
             k0 = ks[-1]
             for j, qj in enumerate(r.substates):
                 qs.append(qj.clone())

@@ -215,7 +215,11 @@ class GradientConfig(ConfigBase):
     start after -, -, 102k, 45k environment steps; 32 kept it for every validation from 184k on"""
     lr: float = 1e-3
     lr_final: float = 1e-4
-    """cosine decay of the learning rate to this over the run"""
+    """cosine decay of the learning rate to this over ``lr_decay_steps``, then held"""
+    lr_decay_steps: int | None = 400_000
+    """environment steps of the decay (None: ``max_env_steps``). Fixed rather than the budget's
+    cap: over a 2M-step cap the rate stays near ``lr`` for long and late validations alternate
+    between walking and falling"""
     grad_clip: float = 1.0
     """global norm to which the policy gradient is clipped"""
     max_env_steps: int = 2_000_000
@@ -223,10 +227,10 @@ class GradientConfig(ConfigBase):
     max_minutes: float = 45.0
     """... or after this much wall time"""
     stop_after: int = 10
-    """stop earlier once this many validations in a row had every start walking and a pose
-    error within ``stop_spread`` of their best (0: train the whole budget)"""
-    stop_spread: float = 1.3
-    """the factor that the pose errors of those validations stay within"""
+    """stop earlier once this many validations in a row had every start walking with a pose
+    error of at most ``stop_pose_error_m`` (0: train the whole budget)"""
+    stop_pose_error_m: float = 0.03
+    """the pose error [m] those validations stay within"""
     eval_every: int = 20
     """iterations between validations (``diffwalk.evaluation``: 16 phase starts with action noise)"""
     eval_seconds: float = 10.0
@@ -251,10 +255,11 @@ class GradientConfig(ConfigBase):
         for k in ("worlds", "max_env_steps", "eval_every", "checkpoint_every"):
             _positive(n, k, getattr(self, k), integer=True)
         _positive(n, "stop_after", self.stop_after, integer=True, allow_zero=True)
-        if isinstance(self.stop_spread, bool) or not isinstance(self.stop_spread, (int, float)) or self.stop_spread < 1:
-            raise ConfigError(f"{n}.stop_spread: must be >= 1, got {self.stop_spread!r}")
+        _positive(n, "stop_pose_error_m", self.stop_pose_error_m)
         if self.horizon is not None:
             _positive(n, "horizon", self.horizon, integer=True)
+        if self.lr_decay_steps is not None:
+            _positive(n, "lr_decay_steps", self.lr_decay_steps, integer=True)
         for k in ("lr", "lr_final", "grad_clip", "max_minutes", "eval_seconds"):
             _positive(n, k, getattr(self, k))
         _positive(n, "weight_decay", self.weight_decay, allow_zero=True)
@@ -333,28 +338,31 @@ class EvalConfig(ConfigBase):
 @dataclass(frozen=True)
 class RandomizeConfig(ConfigBase):
     """Domain randomisation of the training worlds (both methods): pushes, observation noise,
-    and per-world factors of the model drawn at every episode start. Off where 0 / [1, 1]."""
+    and per-world factors of the model drawn at every episode start. Off where 0 / [1, 1].
+    The defaults are the ones measured best for pushes and changed worlds on humanoid3d (README,
+    Imitation): without them the posture is tracked a little closer and pushes of about half
+    the force make the character fall."""
 
-    push_rate: float = 0.0
+    push_rate: float = 0.5
     """pushes per second of simulated time per world (Poisson)"""
-    push_max_n_per_kg: float = 0.0
+    push_max_n_per_kg: float = 14.0
     """largest push force per kg of the character [N/kg]; a push's force is uniform in [0, it]
     in a random horizontal direction"""
     push_seconds: float = 0.2
     observation_noise: float = 0.0
     """Gaussian noise on the training worlds' observations, in each one's standard deviation"""
-    mass: tuple[float, float] = (1.0, 1.0)
+    mass: tuple[float, float] = (0.8, 1.2)
     """range of the factor of every body's mass (uniform)"""
-    contact_stiffness: tuple[float, float] = (1.0, 1.0)
+    contact_stiffness: tuple[float, float] = (0.3, 3.0)
     """range of the ground stiffness factor (log-uniform)"""
-    contact_damping: tuple[float, float] = (1.0, 1.0)
+    contact_damping: tuple[float, float] = (0.3, 3.0)
     """range of the ground damping factor (log-uniform)"""
-    friction: tuple[float, float] = (1.0, 1.0)
+    friction: tuple[float, float] = (0.4, 1.2)
     """range of the friction factor (uniform)"""
-    start_offset_m: float = 0.0
+    start_offset_m: float = 0.2
     """episodes start with the root moved horizontally by up to this much from the reference's
     (uniform in the disc), so that the policy learns to return to the path"""
-    start_velocity_m_s: float = 0.0
+    start_velocity_m_s: float = 0.3
     """... and with Gaussian noise of this standard deviation on the root's velocity"""
 
     def __post_init__(self):
@@ -454,7 +462,7 @@ class ImitateConfig(ConfigBase):
 def quick_config(cfg: ImitateConfig) -> ImitateConfig:
     """``--quick``: a small run that finishes within a few minutes and writes every output."""
     return cfg.override({
-        "gradient.worlds": 16, "gradient.horizon": 6, "gradient.max_env_steps": 6_000,
+        "gradient.worlds": 16, "gradient.horizon": 6, "gradient.max_env_steps": 6_000, "gradient.lr_decay_steps": 6_000,
         "gradient.max_minutes": 2.0, "gradient.eval_every": 20, "gradient.eval_seconds": 2.0,
         "gradient.checkpoint_every": 20,
         "ppo.worlds": 16, "ppo.n_steps": 16, "ppo.batch_size": 128, "ppo.n_epochs": 2, "ppo.max_env_steps": 4_096,

@@ -28,7 +28,7 @@ refused unless ``--overwrite`` or ``--resume``):
 - ``reference.npz``: the reference (``diffwalk.motion.reference.Reference``)
 - ``policy.pt``: the policy's ``state_dict`` (``torch.load(..., weights_only=True)``) with the
   best validation; ``policy_last.pt``: the last iterate; with PPO ``ppo_policy.pt`` (weights and
-  observation statistics) and ``ppo_checkpoint.zip`` (SB3)
+  observation statistics) and ``ppo_checkpoint.pt`` (its training state, weights only)
 - ``checkpoint.pt``: training state for ``--resume``
 - ``metrics.json``: per method the test (posture, global path, effort: mean and worst over
   the starts), the validations (the best, the last five), steps and time; the robustness tests;
@@ -194,8 +194,8 @@ def _resume_config(args) -> tuple[ImitateConfig, Path]:
     out = Path(args.out)
     if not (out / "config.json").is_file():
         raise UsageError(f"{out}: no config.json: not a diffwalk imitate run directory")
-    if not ((out / "checkpoint.pt").is_file() or (out / "ppo_checkpoint.zip").is_file()):
-        raise UsageError(f"{out}: no checkpoint.pt or ppo_checkpoint.zip to resume from")
+    if not ((out / "checkpoint.pt").is_file() or (out / "ppo_checkpoint.pt").is_file()):
+        raise UsageError(f"{out}: no checkpoint.pt or ppo_checkpoint.pt to resume from")
     import json
 
     try:
@@ -224,8 +224,11 @@ def run(args) -> int:
     from .playback import make_playback
     from .reference import load_reference
 
+    ckpt = None
     if args.resume:
         cfg, out = _resume_config(args)
+        ckpt_path = out / "checkpoint.pt"
+        ckpt = _load_checkpoint(ckpt_path) if ckpt_path.is_file() else None  # before anything is rewritten
     else:
         try:
             cfg = resolve_config(args)
@@ -256,8 +259,6 @@ def run(args) -> int:
     methods = ["gradient", "ppo"] if cfg.method == "both" else [cfg.method]
     results: dict[str, dict] = {}
     histories: dict[str, list[dict]] = {}
-    ckpt_path = out / "checkpoint.pt"
-    ckpt = torch.load(ckpt_path, weights_only=True) if args.resume and ckpt_path.is_file() else None
     for method in methods:
         if method == "gradient":
             results[method] = _run_gradient(cfg, art, pb, out, ckpt, progress)
@@ -265,6 +266,11 @@ def run(args) -> int:
             results[method] = _run_ppo(cfg, art, pb, out, args.resume, progress)
         histories[method] = results[method]["history"]
     _finish(cfg, art, pb, ref, retargeter, out, results, histories, t_run, progress)
+    if getattr(args, "quick", False):
+        g = cfg.gradient
+        print(f"{out}: --quick is a smoke run ({g.max_env_steps} steps, validations of {g.eval_seconds:g} s during "
+              f"training, the test {cfg.eval.seconds:g} s): its policy is not expected to walk; drop --quick for "
+              f"a controller that does", file=sys.stderr)
     return 0
 
 
@@ -316,10 +322,11 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
         _write_history(out, {"gradient": state["history"]})  # to follow a long run
 
     def stop_fn(history):
-        return stable(history, g.stop_after, g.stop_spread)
+        return stable(history, g.stop_after, g.stop_pose_error_m)
 
     t0 = time.perf_counter()
-    state = train(env, policy=policy, horizon=g.horizon, lr=g.lr, lr_final=g.lr_final, grad_clip=g.grad_clip,
+    state = train(env, policy=policy, horizon=g.horizon, lr=g.lr, lr_final=g.lr_final, lr_decay_steps=g.lr_decay_steps,
+                  grad_clip=g.grad_clip,
                   weight_decay=g.weight_decay, max_env_steps=g.max_env_steps, max_minutes=g.max_minutes,
                   progress_fn=writer, eval_fn=maybe_eval, eval_every=1, checkpoint_fn=save,
                   checkpoint_every=g.checkpoint_every, resume=resume, action_noise=g.action_noise,
@@ -350,19 +357,30 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
             "pushes": getattr(env.randomizer, "pushes", 0)}
 
 
-def stable(history: list[dict], count: int, spread: float) -> bool:
-    """the last ``count`` validations each had every start walking and pose errors within a
-    factor ``spread`` of one another"""
+def stable(history: list[dict], count: int, pose_error_m: float) -> bool:
+    """the last ``count`` validations each had every start walking with a pose error of at
+    most ``pose_error_m``"""
     vals = [m for m in history if "val/score" in m][-count:] if count else []
     if count <= 0 or len(vals) < count:
         return False
-    pe = [m["val/pose_error_m"] for m in vals]
-    return all(m["val/starts_without_fall"] >= 1.0 for m in vals) and max(pe) <= spread * min(pe)
+    return all(m["val/starts_without_fall"] >= 1.0 and m["val/pose_error_m"] <= pose_error_m for m in vals)
+
+
+def _load_checkpoint(path: Path) -> dict:
+    """a checkpoint, tensors and plain data only (``weights_only``: a pickle's code is never run)"""
+    try:
+        ckpt = torch.load(path, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - an unreadable or hostile file is bad input
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise UsageError(f"{path}: not a diffwalk checkpoint ({first[:200]})") from None
+    if not isinstance(ckpt, dict):
+        raise UsageError(f"{path}: not a diffwalk checkpoint (a {type(ckpt).__name__}, expected a mapping)")
+    return ckpt
 
 
 def _existing_ckpt(out: Path):
     p = out / "checkpoint.pt"
-    return torch.load(p, weights_only=True) if p.is_file() else None
+    return _load_checkpoint(p) if p.is_file() else None
 
 
 def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: bool) -> dict:
@@ -383,7 +401,7 @@ def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: boo
             best["metrics"] = dict(m)
         return m
 
-    ck = out / "ppo_checkpoint.zip"
+    ck = out / "ppo_checkpoint.pt"
     res_path = ck if (resume and ck.is_file()) else None
     writer = _Writer(out, "ppo", p.max_env_steps, progress)
     outp = train_ppo(venv, cfg=p, policy_cfg=cfg.policy, seed=cfg.seed, eval_fn=eval_fn, progress_fn=writer,

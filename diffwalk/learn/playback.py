@@ -175,28 +175,38 @@ def _pose_features(ref: Reference) -> tuple[np.ndarray, np.ndarray]:
 
 
 def find_cycle(ref: Reference, min_seconds: float = 0.8, velocity_weight: float = 0.01,
-               shortest_within: float = 1.5) -> tuple[int, int]:
-    """(first, last) frames of the best cycle of a reference: at least ``min_seconds`` apart,
-    with a small squared difference of poses (plus ``velocity_weight`` times that of their
-    velocities [s^2]). Two strides close about as well as one, so the shortest length whose
-    best pair is within ``shortest_within`` times the smallest difference (plus 1e-4) is found
-    and the best pair up to a quarter longer than it is taken: a one-stride cycle gives the
-    policy's worlds twice the phases per stride that a two-stride one does (bandai_namco
-    walk_normal_001: 1.08 s instead of 2.13 s)."""
+               shortest_within: float = 1.5, max_seconds: float = 6.0) -> tuple[int, int]:
+    """(first, last) frames of the best cycle of a reference: at least ``min_seconds`` and at
+    most ``max_seconds`` apart, with a small squared difference of poses (plus
+    ``velocity_weight`` times that of their velocities [s^2]). Two strides close about as well
+    as one, so the shortest length whose best pair is within ``shortest_within`` times the
+    smallest difference (plus 1e-4) is found and the best pair up to a quarter longer than it is
+    taken: a one-stride cycle gives the policy's worlds twice the phases per stride that a
+    two-stride one does (bandai_namco walk_normal_001: 1.08 s instead of 2.13 s).
+
+    Memory and time grow with the frames times the lags tried (not the frames squared): a
+    10-minute clip at 120 fps needs tens of MB."""
     f, v = _pose_features(ref)
-    T = len(f)
+    g = np.concatenate([f, np.sqrt(velocity_weight) * v], 1)  # one squared distance for both
+    T = len(g)
     gap = max(1, int(round(min_seconds * ref.fps)))
     if T <= gap + 1:
         return 0, T - 1
-    d = ((f[:, None] - f[None]) ** 2).sum(-1) + velocity_weight * ((v[:, None] - v[None]) ** 2).sum(-1)
-    i, j = np.meshgrid(np.arange(T), np.arange(T), indexing="ij")
-    d = np.where(j - i >= gap, d, np.inf)
-    best = float(d.min())
-    L = int(np.where(d <= shortest_within * best + 1e-4, j - i, T).min())
+    top = min(T - 1, max(gap, int(round(max_seconds * ref.fps))))
+    lags = np.arange(gap, top + 1)
+    lag_min = np.empty(len(lags))
+    lag_at = np.empty(len(lags), dtype=int)
+    for k, L in enumerate(lags):  # per lag: the best pair (i, i + L)
+        d = ((g[L:] - g[:-L]) ** 2).sum(1)
+        lag_at[k] = int(np.argmin(d))
+        lag_min[k] = d[lag_at[k]]
+    best = float(lag_min.min())
+    L = int(lags[np.flatnonzero(lag_min <= shortest_within * best + 1e-4)[0]])
     # the best pair among lengths near that one (up to a quarter longer: the same stride count)
-    cand = np.where((j - i >= L) & (j - i <= 1.25 * L), d, np.inf)
-    a, b = np.unravel_index(int(np.argmin(cand)), d.shape)
-    return int(a), int(b)
+    near = np.flatnonzero((lags >= L) & (lags <= 1.25 * L))
+    k = int(near[np.argmin(lag_min[near])])
+    a = int(lag_at[k])
+    return a, a + int(lags[k])
 
 
 def _segment(ref: Reference, a: int, b: int) -> Reference:

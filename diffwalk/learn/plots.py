@@ -117,4 +117,5 @@ def preview(art: Articulation, q_sim: np.ndarray, q_ref: np.ndarray, path, *, fr
     picks = np.linspace(0, n - 1, frames).round().astype(int)
     ref = np.array(q_ref[picks], dtype=float)
     ref[:, :3] += np.asarray(offset)
-    return render_frames(art, q_sim[picks], path, reference=ref, titles=[f"t = {i / hz:.2f} s" for i in picks])
+    return render_frames(art, q_sim[picks], path, reference=ref, titles=[f"t = {i / hz:.2f} s" for i in picks],
+                         labels=("simulated", f"reference (drawn {float(np.linalg.norm(offset)):.2f} m beside)"))

@@ -163,29 +163,24 @@ def train_ppo(venv: ImitationVectorEnv, *, cfg: PPOConfig = PPOConfig(), policy_
               checkpoint: str | os.PathLike | None = None) -> dict:
     """Train PPO; returns {"model", "norm", "history", "env_steps", "wall_seconds", "policy_fn"}.
 
-    ``resume``: a checkpoint written by a previous call (``checkpoint``, an SB3 zip with its
-    VecNormalize statistics and history beside it) to continue from."""
+    ``resume``: a checkpoint written by a previous call (``checkpoint``: policy, optimiser,
+    normalisation statistics, counters and history; :func:`save_ppo_checkpoint`) to continue from."""
     total = cfg.max_env_steps if max_env_steps is None else int(max_env_steps)
     env = SB3VecEnv(venv)
     env.seed(seed)
     act = {"elu": torch.nn.ELU, "tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[policy_cfg.activation]
     history: list[dict] = []
     steps0, wall0 = 0, 0.0
+    norm = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=policy_cfg.obs_clip, gamma=cfg.gamma)
+    n_steps = cfg.n_steps
+    batch = min(cfg.batch_size, n_steps * venv.num_envs)
+    model = PPO("MlpPolicy", norm, learning_rate=cfg.lr, n_steps=n_steps, batch_size=batch,
+                n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+                ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu", verbose=0,
+                policy_kwargs={"net_arch": {"pi": list(policy_cfg.hidden), "vf": list(policy_cfg.hidden)},
+                               "activation_fn": act, "log_std_init": policy_cfg.log_std_init})
     if resume is not None:
-        resume = Path(resume)
-        norm = VecNormalize.load(str(resume.with_suffix(".vecnorm.pkl")), env)
-        model = PPO.load(str(resume), env=norm, device="cpu")
-        extra = torch.load(resume.with_suffix(".state.pt"), weights_only=True)
-        history, steps0, wall0 = list(extra["history"]), int(extra["env_steps"]), float(extra["wall_seconds"])
-    else:
-        norm = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=policy_cfg.obs_clip, gamma=cfg.gamma)
-        n_steps = cfg.n_steps
-        batch = min(cfg.batch_size, n_steps * venv.num_envs)
-        model = PPO("MlpPolicy", norm, learning_rate=cfg.lr, n_steps=n_steps, batch_size=batch,
-                    n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
-                    ent_coef=cfg.ent_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu", verbose=0,
-                    policy_kwargs={"net_arch": {"pi": list(policy_cfg.hidden), "vf": list(policy_cfg.hidden)},
-                                   "activation_fn": act, "log_std_init": policy_cfg.log_std_init})
+        history, steps0, wall0 = _restore_ppo(model, norm, Path(resume))
     # SB3's default logger makes an empty /tmp/SB3-<time> folder at every learn(); ours records
     # its own history
     model.set_logger(Logger(folder=None, output_formats=[]))
@@ -203,20 +198,49 @@ def train_ppo(venv: ImitationVectorEnv, *, cfg: PPOConfig = PPOConfig(), policy_
     return out
 
 
+def _rms(r) -> dict:
+    return {"mean": torch.as_tensor(np.asarray(r.mean, dtype=np.float64)),
+            "var": torch.as_tensor(np.asarray(r.var, dtype=np.float64)), "count": float(r.count)}
+
+
+def _set_rms(r, d: dict) -> None:
+    r.mean = d["mean"].numpy().astype(np.float64).reshape(np.shape(r.mean))
+    r.var = d["var"].numpy().astype(np.float64).reshape(np.shape(r.var))
+    r.count = float(d["count"])
+
+
 def save_ppo_checkpoint(out: dict, path: str | os.PathLike) -> None:
-    """SB3 zip + VecNormalize statistics + counters, each written atomically"""
+    """One file, written atomically, of tensors and plain data only (``torch.load(...,
+    weights_only=True)`` reads it; no pickled code, unlike SB3's zip and VecNormalize's pickle):
+    the policy's and its optimiser's state, the observation and return statistics, the counters
+    and the history."""
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    out["model"].save(str(tmp))
+    model, norm = out["model"], out["norm"]
+    state = {"format": "diffwalk-ppo-1", "policy": model.policy.state_dict(),
+             "optimizer": model.policy.optimizer.state_dict(), "num_timesteps": int(model.num_timesteps),
+             "obs_rms": _rms(norm.obs_rms), "ret_rms": _rms(norm.ret_rms),
+             "history": out["history"], "env_steps": int(out["env_steps"]), "wall_seconds": float(out["wall_seconds"])}
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
     os.replace(tmp, path)
-    vn = path.with_suffix(".vecnorm.pkl")
-    tmpn = vn.with_name(f".{vn.name}.tmp")
-    out["norm"].save(str(tmpn))
-    os.replace(tmpn, vn)
-    st = path.with_suffix(".state.pt")
-    tmps = st.with_name(f".{st.name}.tmp")
-    torch.save({"history": out["history"], "env_steps": out["env_steps"], "wall_seconds": out["wall_seconds"]}, tmps)
-    os.replace(tmps, st)
+
+
+def _restore_ppo(model: PPO, norm: VecNormalize, path: Path) -> tuple[list[dict], int, float]:
+    from ..errors import UsageError
+
+    try:
+        st = torch.load(path, weights_only=True)
+        if not (isinstance(st, dict) and st.get("format") == "diffwalk-ppo-1"):
+            raise ValueError("not a diffwalk PPO checkpoint")
+        model.policy.load_state_dict(st["policy"])
+        model.policy.optimizer.load_state_dict(st["optimizer"])
+        _set_rms(norm.obs_rms, st["obs_rms"])
+        _set_rms(norm.ret_rms, st["ret_rms"])
+    except Exception as e:  # noqa: BLE001 - an unreadable, foreign or hostile file is bad input
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise UsageError(f"{path}: cannot resume PPO from it ({first[:200]})") from None
+    model.num_timesteps = int(st["num_timesteps"])
+    return list(st["history"]), int(st["env_steps"]), float(st["wall_seconds"])
 
 
 def ppo_state_dict(model: PPO, norm: VecNormalize) -> dict:

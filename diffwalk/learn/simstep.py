@@ -5,14 +5,13 @@ of ``substeps`` substeps each (SPEC: physics at 75 Hz, a decision every 5 physic
 substeps: 40 substeps of 1/600 s per decision).
 
 Why not :class:`diffwalk.sim.torch_bridge.TorchSim` directly: it runs everything on one
-thread. Here the worlds are split into ``threads`` chunks; each chunk's
-substeps are launched from its own Python thread (Warp releases the GIL inside a CPU launch,
-so two chunks run on two cores) -- except the taped forward pass: Warp's tape is
-process-global, so each chunk is recorded on its own tape one after the other; the backward
-passes (most of the time) then run on one thread per chunk. States and scratch
-buffers come from a pool and are reused after their backward pass (their gradients are zeroed
-there), so each substep's launches, recorded the first time, are replayed (see
-``Simulator.step``). The arithmetic is the simulator's own ``Simulator.step`` / ``Simulator.simulate``.
+thread. Here the worlds are split into ``threads`` chunks; each chunk's substeps are launched
+from its own Python thread (Warp releases the GIL inside a CPU launch, so two chunks run on
+two cores), forward and backward: every substep's launches are recorded once per buffer set
+(``Simulator.record``: the taped step without Warp's process-global tape) and replayed. States
+and scratch buffers come from a pool and are reused after their backward pass (their
+gradients are zeroed there). The arithmetic is the simulator's own ``Simulator.step`` /
+``Simulator.simulate``.
 
 ``DecisionSim.step(q, qd, target, strength)`` is differentiable w.r.t. all four inputs when
 any of them requires grad; otherwise it takes the fast non-differentiable path
@@ -38,7 +37,8 @@ class _Buffers:
         self.states = [model.state(W, requires_grad=True) for _ in range(n_sub + 1)]
         self.scratch = [Scratch(model, W, True) for _ in range(n_sub)]
         self.control = model.control(W, requires_grad=True)
-        self.tape: wp.Tape | None = None
+        self.recs: list | None = None
+        """the substeps' recorded launches (``Simulator.record``), made on first use"""
         grads = [a.grad for s in self.states for a in (s.q, s.qd)]
         grads += [a.grad for a in (self.control.target, self.control.strength, self.control.tau)]
         grads += [sc.buffer.grad for sc in self.scratch]  # each scratch set's gradients are one array
@@ -62,15 +62,9 @@ class _Lease:
             self.pool._give_back(self.bufs)
             self.bufs = None
 
-    def __del__(self):  # a graph dropped without backward: buffers go back unchanged
+    def __del__(self):  # a graph dropped without backward: its forward left no gradients behind
         try:
-            if self.bufs is not None:
-                for b in self.bufs:
-                    if b.tape is not None:
-                        b.tape.reset()
-                        b.tape = None
-                        b.zero_grads()
-                self.release()
+            self.release()
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass
 
@@ -240,14 +234,18 @@ class DecisionSim:
             else:
                 wp.copy(b.control.scale, wp.from_torch(scale[lo:hi].contiguous()))
 
-        # Warp's tape is process-global: each chunk is recorded on its own tape, one after the
-        # other (the forward pass is the small part); the backward passes run in parallel
+        # every substep's launches are recorded once per buffer set (Simulator.record, no global
+        # tape), then each chunk's forward replays run on its own thread, as the backward ones do
         for i, b in enumerate(bufs):
-            tape = wp.Tape()
-            with tape:
-                for k in range(self.n_sub):
-                    self.sims[i].step(b.states[k], b.states[k + 1], b.control, self.h, b.scratch[k])
-            b.tape = tape
+            if b.recs is None:
+                b.recs = [self.sims[i].record(b.states[k], b.states[k + 1], b.control, self.h, b.scratch[k])
+                          for k in range(self.n_sub)]
+
+        def run(i, b):
+            for rec in b.recs:
+                rec.forward()
+
+        self._map(run, list(enumerate(bufs)))
         return _Lease(self, bufs)
 
     def _gather(self, bufs: list[_Buffers]):
@@ -263,12 +261,12 @@ class DecisionSim:
         def run(i, b):
             lo, hi = int(offs[i]), int(offs[i + 1])
             last = b.states[-1]
-            b.tape.backward(grads={last.q: wp.from_torch(gq[lo:hi].contiguous()),
-                                   last.qd: wp.from_torch(gqd[lo:hi].contiguous())})
+            wp.copy(last.q.grad, wp.from_torch(gq[lo:hi].contiguous()))
+            wp.copy(last.qd.grad, wp.from_torch(gqd[lo:hi].contiguous()))
+            for rec in reversed(b.recs):
+                rec.backward()
             out = (wp.to_torch(b.states[0].q.grad).clone(), wp.to_torch(b.states[0].qd.grad).clone(),
                    wp.to_torch(b.control.target.grad).clone(), wp.to_torch(b.control.strength.grad).clone())
-            b.tape.reset()
-            b.tape = None
             b.zero_grads()
             return out
 

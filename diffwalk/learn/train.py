@@ -15,7 +15,8 @@ in SHAC (without its critic):
   phase (reference state initialisation);
 - the gradient is clipped to a global norm; a batch whose loss or gradient is not finite is
   skipped (the parameters stay as they are) and reported;
-- Adam with a cosine learning-rate decay over ``max_env_steps``;
+- Adam with a cosine learning-rate decay over ``lr_decay_steps`` (default ``max_env_steps``), then
+  held at ``lr_final``;
 - optionally Gaussian noise on the training worlds' actions (``action_noise``), a perturbation
   that the policy learns to correct.
 
@@ -46,6 +47,7 @@ def _lr_at(lr: float, lr_final: float, frac: float) -> float:
 
 def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float = 1e-3, lr_final: float = 1e-4,
           grad_clip: float = 1.0, weight_decay: float = 0.0, max_env_steps: int = 1_000_000,
+          lr_decay_steps: int | None = None,
           max_minutes: float = 30.0, progress_fn: Callable[[int, dict], None] | None = None,
           eval_fn: Callable[[MLPPolicy], dict] | None = None, eval_every: int = 50,
           checkpoint_fn: Callable[[dict], None] | None = None, checkpoint_every: int = 25,
@@ -128,7 +130,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
 
     stopped = bool(resume.get("stopped_early", False)) if resume is not None else False
     while env_steps < max_env_steps and wall() < max_minutes * 60.0 and not stopped:
-        cur_lr = _lr_at(lr, lr_final, env_steps / max_env_steps)
+        cur_lr = _lr_at(lr, lr_final, env_steps / (lr_decay_steps or max_env_steps))
         for g in opt.param_groups:
             g["lr"] = cur_lr
         t_it = time.perf_counter()

@@ -12,12 +12,12 @@ from .clip import Clip, forward_kinematics
 from .convention import (CANONICAL_JOINTS, CONVENTIONS, canonical_joints, convention_map,
                          detect_convention)
 from .deepmimic import read_deepmimic
-from .errors import MotionError
+from .errors import MotionError, MotionWarning
 from .load import read
 from .summary import motion_summary
 
 __all__ = [
-    "CANONICAL_JOINTS", "CONVENTIONS", "Clip", "FILE_FRAMES", "MotionError", "UNITS",
+    "CANONICAL_JOINTS", "CONVENTIONS", "Clip", "FILE_FRAMES", "MotionError", "MotionWarning", "UNITS",
     "canonical_joints", "convention_map", "detect_convention", "file_to_world",
     "forward_kinematics", "guess_units", "motion_summary", "read", "read_bvh", "read_deepmimic",
     "write_bvh",

@@ -9,8 +9,10 @@ Units (``units=``): ``"auto"`` (the default), a name in :data:`UNITS` or a numbe
 file unit).  The guess: the skeleton height ``h`` in file units (the largest vertical extent of
 the joints over all frames, End Sites included) is compared with an adult's 1.6 m, and the unit
 in :data:`GUESSED_UNITS` that brings ``h`` nearest to it on a log scale wins.  That is: ``h`` <
-6.7 metres; < 67 CMU units (0.0254/0.45 m, CMU's ASF-to-BVH scale); < 506 centimetres;
-otherwise millimetres.  Inches are never guessed (too close to centimetres); pass them.
+6.7 metres; < 42.3 CMU units (0.0254/0.45 m, CMU's ASF-to-BVH scale); < 100.4 inches; < 506
+centimetres; otherwise millimetres.  A guess that makes the skeleton shorter than 1.2 m or
+taller than 2.2 m (:data:`PLAUSIBLE_HEIGHT_M`: a child, a crouching clip, an unusual unit) warns
+(:class:`~diffwalk.motion.errors.MotionWarning`): pass the unit then.
 
 Up axis (``up=``): ``"auto"`` (the default), ``"y"`` or ``"z"``.  The guess: the axis, Y or Z
 of the file, along which the skeleton is taller in the median frame; Y when they tie.
@@ -28,6 +30,7 @@ import math
 import os
 import re
 import tempfile
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,13 +39,15 @@ import numpy as np
 
 from .axes import file_to_world
 from .clip import Clip, end_site_name, forward_kinematics
-from .errors import MotionError
+from .errors import MotionError, MotionWarning
 from .rotations import euler_to_quat, quat_change_basis, quat_to_euler
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 """named length units of motion files [metres per unit]"""
-GUESSED_UNITS = ("m", "cmu", "cm", "mm")
+GUESSED_UNITS = ("m", "cmu", "inch", "cm", "mm")
 """units the ``"auto"`` guess chooses among"""
+PLAUSIBLE_HEIGHT_M = (1.2, 2.2)
+"""skeleton heights [m] a guessed unit may imply without a warning"""
 TYPICAL_HEIGHT_M = 1.6
 """the skeleton height [m] the unit guess aims at"""
 
@@ -322,7 +327,14 @@ def read_bvh(path: str | os.PathLike, *, units: str | float = "auto", up: str = 
     if up == "auto":
         up = guess_up(world_pos)
     if units == "auto":
-        scale = UNITS[guess_units(skeleton_height(world_pos, "xyz".index(up)))]
+        height = skeleton_height(world_pos, "xyz".index(up))
+        unit = guess_units(height)
+        scale = UNITS[unit]
+        lo, hi = PLAUSIBLE_HEIGHT_M
+        if not lo <= height * scale <= hi:
+            warnings.warn(f"{where}: units guessed as {unit} make the skeleton {height * scale:.2f} m tall "
+                          f"({height:.4g} file units), outside {lo}-{hi} m; if that is wrong, pass the unit "
+                          f"(--units {'|'.join(UNITS)} or metres per file unit)", MotionWarning, stacklevel=2)
 
     m = file_to_world(up)
     return Clip(joint_names=tuple(n.name for n in nodes), parents=parents,

@@ -12,7 +12,7 @@ import argparse
 import json
 import math
 
-from .bvh import UNITS, skeleton_height
+from .bvh import PLAUSIBLE_HEIGHT_M, UNITS, skeleton_height
 from .clip import Clip
 from .convention import canonical_joints, detect_convention
 from .load import file_format, read
@@ -42,13 +42,19 @@ def describe(clip: Clip, fmt: str, units: str, up: str) -> dict:
 
     ``fmt``: the file format; ``units`` and ``up``: the options the clip was read with.
     """
+    height_m = skeleton_height(clip.world_positions(), 2)
+    notes = []
     if fmt == "deepmimic":
         units_how = up_how = "fixed by the format"
     else:
-        height = skeleton_height(clip.world_positions(), 2) / clip.units_scale
+        height = height_m / clip.units_scale
         units_how = (f"guessed from the skeleton height, {height:.4g} file units"
                      if units == "auto" else "given")
         up_how = "detected" if up == "auto" else "given"
+        lo, hi = PLAUSIBLE_HEIGHT_M
+        if units == "auto" and not lo <= height_m <= hi:
+            notes.append(f"the guessed unit makes the skeleton {height_m:.2f} m tall, outside {lo}-{hi} m: "
+                         f"pass --units if that is wrong")
     convention = detect_convention(clip.joint_names)
     return {
         "clip": clip.source,
@@ -65,6 +71,8 @@ def describe(clip: Clip, fmt: str, units: str, up: str) -> dict:
         "units": {"name": _unit_name(clip.units_scale), "metres_per_unit": clip.units_scale,
                   "how": units_how},
         "up_axis": {"axis": clip.up_axis, "how": up_how},
+        "skeleton_height_m": height_m,
+        "warnings": notes,
         "convention": convention,
         "canonical_joints": canonical_joints(clip.joint_names, convention),
         "motion": motion_summary(clip),
@@ -100,6 +108,8 @@ def format_text(report: dict) -> str:
         f"units:       {u['name']} ({u['metres_per_unit']:.6g} m per file unit), {u['how']}",
         f"up axis:     {report['up_axis']['axis']} ({report['up_axis']['how']}), "
         f"converted to Z-up",
+        f"height:      {report['skeleton_height_m']:.3f} m (joints, root left out)",
+        *(f"warning:     {w}" for w in report["warnings"]),
         f"convention:  {report['convention']}",
         f"motion:      pelvis {m['pelvis_joint']}: path {m['path_length_m']:.3f} m, net "
         f"{m['net_displacement_m']:.3f} m, average speed {m['average_speed_mps']:.3f} m/s",

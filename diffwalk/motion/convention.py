@@ -16,6 +16,7 @@ automatically, or are given explicitly (``diffwalk retarget --map FILE``).
 from __future__ import annotations
 
 import functools
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -78,22 +79,59 @@ def convention_map(convention: str) -> dict[str, tuple[str, ...]]:
     return result
 
 
+def local_name(name: str) -> str:
+    """A joint's name without its namespace: ``mixamorig1:Hips``, ``Beta:Hips`` and ``rig|Hips``
+    are all ``Hips`` (exporters prefix a rig's or a file's namespace)."""
+    return re.split(r"[:|]", name)[-1]
+
+
+def _has_namespace(names: Iterable[str]) -> bool:
+    return any(local_name(n) != n for n in names)
+
+
 def _resolve(candidates: dict[str, tuple[str, ...]], present: set[str]) -> dict[str, str]:
-    return {canonical: next(n for n in names if n in present)
-            for canonical, names in candidates.items() if any(n in present for n in names)}
+    """canonical joint -> the present joint its first candidate found names: the candidate's
+    exact name, else the one present joint with the same name without namespaces"""
+    by_local: dict[str, list[str]] = {}
+    for n in sorted(present):
+        by_local.setdefault(local_name(n), []).append(n)
+    out = {}
+    for canonical, names in candidates.items():
+        for n in names:
+            if n in present:
+                out[canonical] = n
+                break
+            hits = by_local.get(local_name(n), ())
+            if len(hits) == 1:
+                out[canonical] = hits[0]
+                break
+    return out
+
+
+def _score(candidates: dict[str, tuple[str, ...]], present: set[str]) -> tuple[float, float, bool]:
+    """(share of the canonical joints found, share found by exact name, whether the map's and
+    the skeleton's names both have namespaces or both have none): larger is a better match"""
+    wanted = sum(1 for names in candidates.values() if names)
+    if not wanted:
+        return 0.0, 0.0, False
+    found = _resolve(candidates, present)
+    exact = sum(1 for c, n in found.items() if n in candidates[c])
+    same_style = _has_namespace(n for names in candidates.values() for n in names) == _has_namespace(present)
+    return len(found) / wanted, exact / wanted, same_style
 
 
 def _share(convention: str, present: set[str]) -> float:
-    candidates = convention_map(convention)
-    wanted = sum(1 for names in candidates.values() if names)
-    return len(_resolve(candidates, present)) / wanted
+    return _score(convention_map(convention), present)[0]
 
 
 def detect_convention(joint_names: Iterable[str]) -> str:
     """The convention in :data:`CONVENTIONS` whose canonical joints a skeleton has the largest
-    share of (at least :data:`MIN_SHARE`), else ``"unknown"``."""
+    share of (at least :data:`MIN_SHARE`; names compared with and then without namespaces, so
+    ``Beta:Hips`` and ``mixamorig1:Hips`` are found), else ``"unknown"``. Ties go to the
+    convention matched by more exact names, then to one whose names carry namespaces as the
+    skeleton's do, then to the first in :data:`CONVENTIONS`."""
     present = set(joint_names)
-    best = max(CONVENTIONS, key=lambda c: _share(c, present))  # max keeps the first of ties
+    best = max(CONVENTIONS, key=lambda c: _score(convention_map(c), present))  # max keeps the first of ties
     return best if _share(best, present) >= MIN_SHARE else "unknown"
 
 
@@ -134,8 +172,11 @@ class JointMap:
 
     def share(self, joint_names: Iterable[str]) -> float:
         """share of this map's canonical joints that a skeleton has"""
-        wanted = sum(1 for names in self.joints.values() if names)
-        return len(self.resolve(joint_names)) / wanted if wanted else 0.0
+        return self.score(joint_names)[0]
+
+    def score(self, joint_names: Iterable[str]) -> tuple[float, float, bool]:
+        """how well the map fits a skeleton (larger is better; see :func:`detect_convention`)"""
+        return _score(self.joints, set(joint_names))
 
 
 def builtin_map(convention: str) -> JointMap:
@@ -223,5 +264,5 @@ def detect_map(joint_names: Iterable[str], *, user_maps: bool = True) -> JointMa
     candidates = [builtin_map(c) for c in CONVENTIONS]
     if user_maps:
         candidates += [read_map_file(p) for p in user_map_files()]
-    best = max(candidates, key=lambda m: m.share(present))  # max keeps the first of ties
+    best = max(candidates, key=lambda m: m.score(present))  # max keeps the first of ties
     return best if best.share(present) >= MIN_SHARE else None

@@ -68,7 +68,8 @@ Metrics (``RetargetResult.metrics``, the JSON of ``diffwalk retarget --format js
 - ``limit_violations``: number of (frame, hinge) values outside the character's limits.
 - ``foot_skate_m``: for every foot in contact at two consecutive frames, the horizontal
   displacement between those frames of its body-fixed contact point that is lowest at the
-  second frame; ``mean`` and ``max`` over those foot-frames [m per frame].
+  second frame; ``mean`` and ``max`` over those (foot, frame) pairs [m per frame], their number
+  ``foot_frames`` and the number of distinct frames among them, ``frames``.
 - ``penetration_m``: the deepest any contact shape goes below z = 0, over all frames.
 - ``contact_height_m``: mean and max |height| of the lowest point of a foot in contact frames.
 - ``seconds``: wall time of the retarget (``cpu_seconds``: its process CPU time).
@@ -228,6 +229,10 @@ def _part_candidates(canonical: str) -> tuple[str, ...]:
     return (canonical,) + PART_ALIASES.get(canonical, ())
 
 
+def _listing(names: list[str], most: int = 16) -> str:
+    return ", ".join(names[:most]) + (f", ... ({len(names) - most} more)" if len(names) > most else "")
+
+
 def resolve_maps(clip: Clip, art: Articulation, joint_map: JointMap | str | os.PathLike | None = None
                  ) -> tuple[JointMap, dict[str, int], dict[str, int]]:
     """(map used, canonical -> clip joint index, canonical -> character body index).
@@ -262,18 +267,19 @@ def resolve_maps(clip: Clip, art: Articulation, joint_map: JointMap | str | os.P
     missing_clip = [c for c in REQUIRED if c not in clip_joints]
     missing_char = [c for c in REQUIRED if c not in parts]
     if missing_clip or missing_char:
-        lines = [f"{where}: cannot retarget to {art.name}:"]
+        lines = [f"{where}: cannot retarget to {art.name}"]
         if missing_clip:
             how = (f"convention {jm.name!r}" if jm is not None else
                    "no known skeleton convention matches its joint names")
-            lines.append(f"clip joints not found for {', '.join(missing_clip)} ({how})")
+            lines.append(f"  clip joints not found for: {', '.join(missing_clip)} ({how})")
         if missing_char:
-            lines.append(f"character parts not found for {', '.join(missing_char)}")
-        lines.append(f"clip joints: {', '.join(n for n, e in zip(clip.joint_names, clip.end_sites) if not e)}")
-        lines.append(f"character parts: {', '.join(art.body_names)}")
-        lines.append("give a joint map (--map FILE; format in mocap/maps/README.md) that names "
-                     "them")
-        raise MotionError("; ".join(lines))
+            lines.append(f"  character parts not found for: {', '.join(missing_char)}")
+        lines.append(f"  the clip's joints: {_listing([n for n, e in zip(clip.joint_names, clip.end_sites) if not e])}")
+        lines.append(f"  the character's parts: {_listing(list(art.body_names))}")
+        example = missing_clip[0] if missing_clip else "thigh_l"
+        lines.append(f"  give a joint map: --map FILE with 'joints: {{{example}: <clip joint>, ...}}' "
+                     "(format: mocap/maps/README.md)")
+        raise MotionError("\n".join(lines))
     idx = {c: clip.joint_index(n) for c, n in clip_joints.items()}
     return jm, idx, parts
 
@@ -1139,7 +1145,7 @@ def _metrics(art, q, body_pos, body_rot, char_kp, measured, targets, Ps, clip_po
     world = body_pos[:, cb] + np.einsum("tnij,nj->tni", body_rot[:, cb], cl)  # (T, npts, 3)
     zc = world[..., 2] - cr
     penetration = float(max(0.0, -zc.min()))
-    skate, heights = [], []
+    skate, heights, skate_frames = [], [], set()
     for k, ids in enumerate(foot_points):
         for t in range(q.shape[0]):
             if contacts[t, k]:
@@ -1147,6 +1153,7 @@ def _metrics(art, q, body_pos, body_rot, char_kp, measured, targets, Ps, clip_po
             if t > 0 and contacts[t, k] and contacts[t - 1, k]:
                 i = ids[int(np.argmin(zc[t, ids]))]
                 skate.append(float(np.linalg.norm(world[t, i, :2] - world[t - 1, i, :2])))
+                skate_frames.add(t)
     per_point = err.mean(axis=0)
     t_worst, k_worst = np.unravel_index(int(np.argmax(err)), err.shape)
     return {
@@ -1159,7 +1166,7 @@ def _metrics(art, q, body_pos, body_rot, char_kp, measured, targets, Ps, clip_po
         "limit_violations": violations,
         "foot_skate_m": {"mean": float(np.mean(skate)) if skate else 0.0,
                          "max": float(np.max(skate)) if skate else 0.0,
-                         "frames": len(skate)},
+                         "foot_frames": len(skate), "frames": len(skate_frames)},
         "penetration_m": penetration,
         "contact_height_m": {"mean": float(np.mean(heights)) if heights else 0.0,
                              "max": float(np.max(heights)) if heights else 0.0},

@@ -39,8 +39,10 @@ def _geom_lines(art: Articulation, pos, rot):
 
 
 def render_frames(art: Articulation, qs: np.ndarray, path: str | os.PathLike, *, titles=None,
-                  reference: np.ndarray | None = None, size: float = 3.0) -> Path:
-    """Draw frames side by side (a filmstrip) to a PNG; optional reference poses in grey."""
+                  reference: np.ndarray | None = None, size: float = 3.0,
+                  labels: tuple[str, str] = ("simulated", "reference")) -> Path:
+    """Draw frames side by side (a filmstrip) to a PNG; optional reference poses in grey, then
+    with a legend naming the two (``labels``: the character's, the reference's)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -74,7 +76,12 @@ def render_frames(art: Articulation, qs: np.ndarray, path: str | os.PathLike, *,
         ax.set_axis_off()
         if titles is not None:
             ax.set_title(titles[i], fontsize=9)
-    fig.tight_layout()
+    if reference is not None:
+        from matplotlib.lines import Line2D
+
+        handles = [Line2D([], [], color="tab:orange", linewidth=4), Line2D([], [], color="0.6", linewidth=4)]
+        fig.legend(handles, list(labels), loc="lower center", ncol=2, fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0.06 if reference is not None else 0, 1, 1))
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=80)

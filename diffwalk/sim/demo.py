@@ -22,7 +22,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--character", default="walker", help="built-in name or character file (default walker)")
     parser.add_argument("--stand", type=float, default=2.0, help="seconds standing on full-strength drives")
     parser.add_argument("--fall", type=float, default=2.0, help="seconds after the drives go limp")
-    parser.add_argument("--substeps", type=int, default=8)
+    parser.add_argument("--substeps", type=int, default=8, help="physics substeps per control step (8: 1/600 s)")
     parser.add_argument("--out", default=None, help="run directory (default runs/demo-<time>)")
     parser.add_argument("--overwrite", action="store_true", help="replace files in an existing --out")
 

@@ -355,13 +355,13 @@ def default_cases(horizons=(1, 8, 32, 60), directions: int = 6, seed: int = 0) -
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--format", choices=("text", "json"), default="text")
+    parser.add_argument("--format", choices=("text", "json"), default="text", help="output format")
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 8, 32, 60],
                         help="rollout horizons in control steps (75 Hz, 8 substeps each)")
     parser.add_argument("--directions", type=int, default=6, help="random directions per input group")
     parser.add_argument("--stress-rollouts", type=int, default=1000,
                         help="random float32 rollouts checked for NaN/Inf (0: skip)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random states, actions and stress rollouts")
     parser.add_argument("--device", default="cpu",
                         help="Warp device the simulator runs on (cpu, cuda:0); finite differences run there too")
 

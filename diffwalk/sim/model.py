@@ -479,6 +479,20 @@ class Simulator:
         tape.gradients.update(rec.gradients)
         return scratch
 
+    def record(self, state_in: State, state_out: State, control: Control, dt: float, scratch: Scratch) -> "_TapedStep":
+        """The taped substep ``state_in -> state_out`` as replayable launches (``forward()``,
+        ``backward()``), without a ``wp.Tape``: its backward accumulates into the gradients of
+        the states, the control and the scratch, as the tape's would. Cached on ``scratch``."""
+        if not scratch.requires_grad:
+            raise ValueError("Simulator.record needs a Scratch with requires_grad=True")
+        arrays = (state_in.q, state_in.qd, state_out.q, state_out.qd, control.target, control.strength, control.tau,
+                  control.scale)
+        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays[:-1]))
+        rec = scratch._taped
+        if rec is None or rec.key != key:
+            rec = scratch._taped = _TapedStep(self, key, state_in, state_out, control, scratch, dt)
+        return rec
+
     def _ybuf(self, W: int):
         key = ("ybuf", W)
         if key not in self._scratch:
