@@ -13,6 +13,23 @@ import numpy as np
 from .errors import UsageError
 
 
+def error_line(e: BaseException, most: int = 200) -> str:
+    """an exception's first line (its type's name when it has no text), at most ``most`` characters"""
+    text = str(e).strip()
+    return (text.splitlines()[0] if text else type(e).__name__)[:most]
+
+
+def load_weights(path: str | os.PathLike, what: str):
+    """``torch.load(path, weights_only=True)``: tensors and plain data only, a pickle's code is
+    never run; an unreadable, foreign or hostile file is a :class:`UsageError` ``path: what (why)``"""
+    import torch
+
+    try:
+        return torch.load(path, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
+        raise UsageError(f"{path}: {what} ({error_line(e)})") from None
+
+
 def make_run_dir(out: str | os.PathLike | None, prefix: str, overwrite: bool = False) -> Path:
     """``out``, or ``runs/<prefix>-<time>`` when None. An existing non-empty directory is an
     error unless ``overwrite``."""

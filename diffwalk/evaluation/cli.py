@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from ..errors import UsageError
+from ..rundir import error_line, load_weights
 
 
 def add_arguments(parser) -> None:
@@ -41,8 +42,6 @@ def add_arguments(parser) -> None:
 
 def load_run(run: Path, method: str | None = None):
     """(config, character, playback, policy, method) of a run directory"""
-    import torch
-
     from ..character import load_character
     from ..learn.config import ConfigError, ImitateConfig
     from ..learn.playback import make_playback
@@ -78,17 +77,14 @@ def load_run(run: Path, method: str | None = None):
     path = run / ("policy.pt" if method == "gradient" else "ppo_policy.pt")
     if not path.is_file():
         raise UsageError(f"{run}: no {path.name}: the run has no finished {method} policy")
-    try:
-        sd = torch.load(path, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-        raise UsageError(f"{path}: cannot read the policy: {e}") from None
+    sd = load_weights(path, "cannot read the policy")
     if method == "gradient":
         policy = MLPPolicy(obs_size, act_size, cfg.policy)
         try:
             policy.load_state_dict(sd)
         except RuntimeError as e:
             raise UsageError(f"{path}: not a policy of this run's character and configuration: "
-                             f"{str(e).splitlines()[0]}") from None
+                             f"{error_line(e)}") from None
         policy.eval()
     else:
         from ..learn.ppo import ppo_policy_from_state_dict

@@ -56,7 +56,7 @@ import numpy as np
 import torch
 
 from ..errors import UsageError
-from ..rundir import jsonable, make_run_dir, write_json
+from ..rundir import jsonable, load_weights, make_run_dir, write_json
 from .config import ConfigError, ImitateConfig, quick_config, save_config
 
 ENV_STEP = "one policy decision of one world (frame_skip physics steps of the control rate)"
@@ -368,11 +368,7 @@ def stable(history: list[dict], count: int, pose_error_m: float) -> bool:
 
 def _load_checkpoint(path: Path) -> dict:
     """a checkpoint, tensors and plain data only (``weights_only``: a pickle's code is never run)"""
-    try:
-        ckpt = torch.load(path, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - an unreadable or hostile file is bad input
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise UsageError(f"{path}: not a diffwalk checkpoint ({first[:200]})") from None
+    ckpt = load_weights(path, "not a diffwalk checkpoint")
     if not isinstance(ckpt, dict):
         raise UsageError(f"{path}: not a diffwalk checkpoint (a {type(ckpt).__name__}, expected a mapping)")
     return ckpt

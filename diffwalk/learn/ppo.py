@@ -227,18 +227,18 @@ def save_ppo_checkpoint(out: dict, path: str | os.PathLike) -> None:
 
 def _restore_ppo(model: PPO, norm: VecNormalize, path: Path) -> tuple[list[dict], int, float]:
     from ..errors import UsageError
+    from ..rundir import error_line, load_weights
 
+    st = load_weights(path, "cannot resume PPO from it")
     try:
-        st = torch.load(path, weights_only=True)
         if not (isinstance(st, dict) and st.get("format") == "diffwalk-ppo-1"):
             raise ValueError("not a diffwalk PPO checkpoint")
         model.policy.load_state_dict(st["policy"])
         model.policy.optimizer.load_state_dict(st["optimizer"])
         _set_rms(norm.obs_rms, st["obs_rms"])
         _set_rms(norm.ret_rms, st["ret_rms"])
-    except Exception as e:  # noqa: BLE001 - an unreadable, foreign or hostile file is bad input
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise UsageError(f"{path}: cannot resume PPO from it ({first[:200]})") from None
+    except Exception as e:  # noqa: BLE001 - a foreign file is bad input
+        raise UsageError(f"{path}: cannot resume PPO from it ({error_line(e)})") from None
     model.num_timesteps = int(st["num_timesteps"])
     return list(st["history"]), int(st["env_steps"]), float(st["wall_seconds"])
 

@@ -79,6 +79,13 @@ def guess_up(positions: np.ndarray) -> str:
     return "z" if np.median(extent[:, 2]) > np.median(extent[:, 1]) else "y"
 
 
+def height_doubt(height_m: float) -> str | None:
+    """``"the skeleton X m tall (outside 1.2-2.2 m)"`` when a skeleton height is implausible
+    (:data:`PLAUSIBLE_HEIGHT_M`), else None"""
+    lo, hi = PLAUSIBLE_HEIGHT_M
+    return None if lo <= height_m <= hi else f"the skeleton {height_m:.2f} m tall (outside {lo}-{hi} m)"
+
+
 def guess_units(height: float) -> str:
     """The unit in :data:`GUESSED_UNITS` that makes a skeleton ``height`` file units tall
     nearest to :data:`TYPICAL_HEIGHT_M` on a log scale; ``"cm"`` for a flat skeleton."""
@@ -330,11 +337,11 @@ def read_bvh(path: str | os.PathLike, *, units: str | float = "auto", up: str = 
         height = skeleton_height(world_pos, "xyz".index(up))
         unit = guess_units(height)
         scale = UNITS[unit]
-        lo, hi = PLAUSIBLE_HEIGHT_M
-        if not lo <= height * scale <= hi:
-            warnings.warn(f"{where}: units guessed as {unit} make the skeleton {height * scale:.2f} m tall "
-                          f"({height:.4g} file units), outside {lo}-{hi} m; if that is wrong, pass the unit "
-                          f"(--units {'|'.join(UNITS)} or metres per file unit)", MotionWarning, stacklevel=2)
+        doubt = height_doubt(height * scale)
+        if doubt:
+            warnings.warn(f"{where}: units guessed as {unit} make {doubt}, {height:.4g} file units; if that is "
+                          f"wrong, pass the unit (--units {'|'.join(UNITS)} or metres per file unit)",
+                          MotionWarning, stacklevel=2)
 
     m = file_to_world(up)
     return Clip(joint_names=tuple(n.name for n in nodes), parents=parents,

@@ -12,7 +12,7 @@ import argparse
 import json
 import math
 
-from .bvh import PLAUSIBLE_HEIGHT_M, UNITS, skeleton_height
+from .bvh import UNITS, height_doubt, skeleton_height
 from .clip import Clip
 from .convention import canonical_joints, detect_convention
 from .load import file_format, read
@@ -51,10 +51,9 @@ def describe(clip: Clip, fmt: str, units: str, up: str) -> dict:
         units_how = (f"guessed from the skeleton height, {height:.4g} file units"
                      if units == "auto" else "given")
         up_how = "detected" if up == "auto" else "given"
-        lo, hi = PLAUSIBLE_HEIGHT_M
-        if units == "auto" and not lo <= height_m <= hi:
-            notes.append(f"the guessed unit makes the skeleton {height_m:.2f} m tall, outside {lo}-{hi} m: "
-                         f"pass --units if that is wrong")
+        doubt = height_doubt(height_m) if units == "auto" else None
+        if doubt:
+            notes.append(f"the guessed unit makes {doubt}: pass --units if that is wrong")
     convention = detect_convention(clip.joint_names)
     return {
         "clip": clip.source,
