@@ -9,7 +9,7 @@ Usage:
   diffwalk character NAME_OR_FILE [--mjcf OUT.xml]      summary of a character, MJCF export
   diffwalk imitate CLIP [--character walker] [--out DIR] train a controller that performs the clip
   diffwalk evaluate RUN [--quick]                       pushes, noise, a changed world, MuJoCo
-  diffwalk trajopt PROBLEM.yaml [--out DIR]             optimise a periodic gait (CasADi, IPOPT)
+  diffwalk trajopt PROBLEM.yaml [--out DIR]             trajectory optimisation: collocation (CasADi) or shooting through Warp (nlopt)
 
 Run `diffwalk COMMAND --help` for a command's options. Bad input exits with status 2 and a
 one-line message naming the file and what was expected.
@@ -31,7 +31,7 @@ COMMANDS = {
     "character": ("diffwalk.character.cli", "summarise a character, export MJCF"),
     "imitate": ("diffwalk.learn.imitate", "train a controller that performs a motion clip in physics"),
     "evaluate": ("diffwalk.evaluation.cli", "test a trained controller: pushes, noise, changed worlds, MuJoCo"),
-    "trajopt": ("diffwalk.trajopt.cli", "optimise a periodic gait by direct collocation (CasADi, IPOPT)"),
+    "trajopt": ("diffwalk.trajopt.cli", "trajectory optimisation: direct collocation (CasADi, IPOPT) or (multiple) shooting through the Warp simulator (nlopt, Adam)"),
 }
 
 

@@ -25,12 +25,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import OneLineError
+
 SHAPES = ("capsule", "sphere", "box")
+MAX_LENGTH_M = 1e6
+"""largest position or size [m] in a character (beyond it, inertias overflow)"""
 GEOM_CAPSULE, GEOM_SPHERE, GEOM_BOX = 0, 1, 2
 
 
-class CharacterError(ValueError):
-    """A character description is invalid; the message names the file and the key."""
+class CharacterError(OneLineError, ValueError):
+    """A character description is invalid; the message (one line) names the file and the key."""
 
 
 @dataclass(frozen=True)
@@ -494,13 +498,22 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>",
                     f"{source}: parts.{p.name}.joint[{k}]: lower limit {np.degrees(a.lower):g} > "
                     f"upper limit {np.degrees(a.upper):g}"
                 )
-            if np.linalg.norm(a.axis) < 1e-9:
-                raise CharacterError(f"{source}: parts.{p.name}.joint[{k}]: zero axis")
+            if not 1e-9 < np.linalg.norm(a.axis) < 1e150:  # zero, or so long that it overflows
+                raise CharacterError(f"{source}: parts.{p.name}.joint[{k}]: zero axis (or one of overflowing length)")
         axis_names = [a.name or str(k) for k, a in enumerate(p.axes)]
         for k, n in enumerate(axis_names):
             if n in axis_names[:k]:
                 raise CharacterError(f"{source}: parts.{p.name}.joint[{k}]: duplicate axis name {n!r}")
+        if not np.linalg.norm(p.quat) > 1e-12:
+            raise CharacterError(f"{source}: parts.{p.name}.quat: zero quaternion")
+        lengths = [*p.pos, *(x for a in p.axes for x in a.anchor), *(p.com or ()),
+                   *(x for g in p.geoms for x in (g.radius, g.half_length, *g.half_extents, *g.pos))]
+        if lengths and not max(abs(x) for x in lengths) <= MAX_LENGTH_M:
+            raise CharacterError(f"{source}: parts.{p.name}: a position or size beyond {MAX_LENGTH_M:g} m "
+                                 f"(wrong units?)")
         for k, g in enumerate(p.geoms):
+            if not np.linalg.norm(g.quat) > 1e-12:
+                raise CharacterError(f"{source}: parts.{p.name}.shape[{k}]: zero quaternion")
             if g.shape not in SHAPES:
                 raise CharacterError(
                     f"{source}: parts.{p.name}.shape[{k}]: unknown shape {g.shape!r}; expected one of "
@@ -508,16 +521,22 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>",
                 )
         if p.parent is None and p.axes:
             raise CharacterError(f"{source}: parts.{p.name}.joint: the root has a free joint; give no axes")
-    # cycles: following the parents from any part must end at a root
+    # cycles: following the parents from any part must end at a root; each part is walked
+    # once (a chain of n parts costs n steps, not n^2 or n^3)
+    ends_at_root: set[str] = set()
     for p in parts:
-        chain = [p.name]
-        while by_name[chain[-1]].parent is not None:
-            chain.append(by_name[chain[-1]].parent)
-            if chain[-1] in chain[:-1]:
-                cycle = chain[chain.index(chain[-1]):]
+        chain, on_chain = [p.name], {p.name: 0}
+        while chain[-1] not in ends_at_root and by_name[chain[-1]].parent is not None:
+            parent = by_name[chain[-1]].parent
+            if parent in on_chain:
+                cycle = chain[on_chain[parent]:] + [parent]
+                shown = cycle if len(cycle) <= 12 else cycle[:5] + ["..."] + cycle[-5:]
                 raise CharacterError(
-                    f"{source}: parts.{cycle[0]}.parent: cycle {' -> '.join(cycle)}"
+                    f"{source}: parts.{cycle[0]}.parent: cycle {' -> '.join(shown)}"
                 )
+            on_chain[parent] = len(chain)
+            chain.append(parent)
+        ends_at_root.update(chain)
     roots = [p for p in parts if p.parent is None]
     if len(roots) != 1:  # at least one: without cycles every chain ends at a root
         raise CharacterError(
@@ -643,6 +662,21 @@ def compile_parts(name: str, parts: list[PartSpec], source: str = "<character>",
         compiled_presets.append(StrengthPreset(pname, desc, _ro(st), _ro(dd), _ro(mf)))
     if control_hz is not None and not (np.isfinite(control_hz) and control_hz > 0):
         raise CharacterError(f"{source}: control rate must be positive, got {control_hz}")
+    # values that are finite one by one can still overflow together (a mass of 1e300 in an
+    # inertia, a position of 1e300 in a centre of mass): the compiled model must be finite
+    for what, per_body in (("pos", body_pos), ("quat", body_quat), ("com", coms), ("inertia", inertias)):
+        bad = [b for b, v in enumerate(per_body) if not np.all(np.isfinite(v))]
+        if bad:
+            raise CharacterError(f"{source}: parts.{order[bad[0]].name}: its {what} is not finite (values too large "
+                                 f"or a zero quaternion)")
+    for g, b in enumerate(g_body):
+        if not np.all(np.isfinite(np.r_[g_size[g], g_pos[g], g_quat[g]])):
+            raise CharacterError(f"{source}: parts.{order[b].name}: a shape's size, centre or orientation is not "
+                                 f"finite (values too large or a zero quaternion)")
+    for d, b in enumerate(dof_body):
+        if not np.all(np.isfinite(np.r_[dof_axis[d], dof_anchor[d], stiff[d], ddamp[d], arm[d], damp[d]])):
+            raise CharacterError(f"{source}: parts.{order[b].name}: a joint axis, anchor, drive gain, armature or "
+                                 f"damping is not finite")
 
     return Articulation(
         name=name,

@@ -34,7 +34,6 @@ than the four above, cylinder shapes.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import warnings
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..textfiles import ParseFailure, brief, decode, load_json
 from .articulation import Articulation, AxisSpec, CharacterError, DriveSpec, GeomSpec, PartSpec, compile_parts
 
 _M = np.array(((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)))
@@ -69,8 +69,8 @@ def is_deepmimic_character(text: str) -> bool:
     if head != "{":
         return False
     try:
-        d = json.loads(text)
-    except json.JSONDecodeError:
+        d = load_json(text)
+    except ParseFailure:
         return False
     return isinstance(d, dict) and "Skeleton" in d and "BodyDefs" in d
 
@@ -83,9 +83,19 @@ def controller_beside(path: Path) -> Path | None:
     return None
 
 
+def _finite(v) -> bool:
+    """whether ``v`` is a JSON number that is a finite float (an integer of 400 digits is not)"""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
 def _num(v, where: str, nonneg: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise CharacterError(f"{where}: expected a finite number, got {v!r}")
+    if not _finite(v):
+        raise CharacterError(f"{where}: expected a finite number, got {brief(v)}")
     if nonneg and v < 0:
         raise CharacterError(f"{where}: must not be negative, got {v:g}")
     return float(v)
@@ -93,13 +103,12 @@ def _num(v, where: str, nonneg: bool = False) -> float:
 
 def _load_json(path: Path, what: str) -> dict:
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise CharacterError(f"{path}: cannot read: {e}") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise CharacterError(f"{path}: line {e.lineno}: not valid JSON: {e.msg}") from None
+        d = load_json(decode(path.read_bytes()))
+    except OSError as e:
+        raise CharacterError(f"{path}: cannot read: {e.strerror or e}") from None
+    except ParseFailure as e:
+        where = f"line {e.line}: " if e.line is not None else ""
+        raise CharacterError(f"{path}: {where}not valid JSON: {e.reason}") from None
     if not isinstance(d, dict):
         raise CharacterError(f"{path}: expected a JSON object ({what})")
     return d
@@ -172,12 +181,12 @@ def load_deepmimic_character(path: str | os.PathLike, controller: str | os.PathL
             raise CharacterError(f"{where}: expected an object")
         unknown = sorted(set(j) - JOINT_KEYS)
         if unknown:
-            raise CharacterError(f"{where}: unknown key {unknown[0]!r}; expected one of {', '.join(sorted(JOINT_KEYS))}")
+            raise CharacterError(f"{where}: unknown key {brief(unknown[0])}; expected one of {', '.join(sorted(JOINT_KEYS))}")
         if j.get("ID", i) != i:
-            raise CharacterError(f"{where}.ID: expected {i} (joints in ID order), got {j.get('ID')!r}")
+            raise CharacterError(f"{where}.ID: expected {i} (joints in ID order), got {brief(j.get('ID'))}")
         n = j.get("Name")
         if not isinstance(n, str) or not n or n in names:
-            raise CharacterError(f"{where}.Name: expected a new non-empty name, got {n!r}")
+            raise CharacterError(f"{where}.Name: expected a new non-empty name, got {brief(n)}")
         names.append(n)
     parts = []
     for i, (j, b) in enumerate(zip(joints, bodies)):
@@ -188,18 +197,18 @@ def load_deepmimic_character(path: str | os.PathLike, controller: str | os.PathL
             raise CharacterError(f"{bwhere}: expected an object")
         unknown = sorted(set(b) - BODY_KEYS)
         if unknown:
-            raise CharacterError(f"{bwhere}: unknown key {unknown[0]!r}; expected one of {', '.join(sorted(BODY_KEYS))}")
+            raise CharacterError(f"{bwhere}: unknown key {brief(unknown[0])}; expected one of {', '.join(sorted(BODY_KEYS))}")
         if b.get("ID", i) != i or b.get("Name", jn) != jn:
-            raise CharacterError(f"{bwhere}: expected the body of joint {i} ({jn}), got ID {b.get('ID')!r} "
-                                 f"Name {b.get('Name')!r}")
+            raise CharacterError(f"{bwhere}: expected the body of joint {i} ({jn}), got ID {brief(b.get('ID'))} "
+                                 f"Name {brief(b.get('Name'))}")
         kind = j.get("Type")
         parent = j.get("Parent")
         if isinstance(parent, bool) or not isinstance(parent, int) or not -1 <= parent < i:
-            raise CharacterError(f"{where}.Parent: expected -1 or an earlier joint's ID, got {parent!r}")
+            raise CharacterError(f"{where}.Parent: expected -1 or an earlier joint's ID, got {brief(parent)}")
         if (parent == -1) != (i == 0) or (i == 0) != (kind == "none"):
             raise CharacterError(f"{where}: joint 0 and only joint 0 is the root (Type none, Parent -1)")
         if kind not in ("none", "spherical", "revolute", "fixed"):
-            raise CharacterError(f"{where}.Type: {kind!r} is not supported (none, spherical, revolute, fixed are)")
+            raise CharacterError(f"{where}.Type: {brief(kind)} is not supported (none, spherical, revolute, fixed are)")
         _no_theta(j, where)
         _no_theta(b, bwhere)
 
@@ -220,7 +229,7 @@ def load_deepmimic_character(path: str | os.PathLike, controller: str | os.PathL
         if axes:
             kp, kd = gains.get(jn, (None, None)) if gains else (5.0 * torque, 0.5 * torque)
             if kp is None:
-                raise CharacterError(f"{ctrl_path}: no PD controller for joint {jn!r}")
+                raise CharacterError(f"{ctrl_path}: no PD controller for joint {brief(jn)}")
             if torque > 0 and (kp > 0 or kd > 0):
                 drive = DriveSpec(stiffness=kp, damping=kd, max_force=torque)
         geoms = (_shape(b, bwhere),)
@@ -229,7 +238,7 @@ def load_deepmimic_character(path: str | os.PathLike, controller: str | os.PathL
             raise CharacterError(f"{bwhere}.Mass: must be positive, got {mass:g}")
         fall = b.get("EnableFallContact", 0)
         if fall not in (0, 1) or isinstance(fall, bool):
-            raise CharacterError(f"{bwhere}.EnableFallContact: expected 0 or 1, got {fall!r}")
+            raise CharacterError(f"{bwhere}.EnableFallContact: expected 0 or 1, got {brief(fall)}")
         pos = _M @ _vec(j, "Attach", where)
         parts.append(PartSpec(
             name=jn, parent=None if parent < 0 else names[parent], mass=mass, pos=tuple(pos), geoms=geoms,
@@ -269,4 +278,4 @@ def _shape(b: dict, where: str) -> GeomSpec:
             raise CharacterError(f"{where}: a box needs three positive extents Param0..2, got {p}")
         ext = np.abs(_M @ np.array(p))  # DeepMimic's (x, y, z) extents in our axes
         return GeomSpec("box", half_extents=tuple(0.5 * ext), pos=c)
-    raise CharacterError(f"{where}.Shape: {kind!r} is not supported (sphere, capsule, box are)")
+    raise CharacterError(f"{where}.Shape: {brief(kind)} is not supported (sphere, capsule, box are)")

@@ -37,6 +37,7 @@ from typing import NoReturn
 import numpy as np
 
 from .articulation import (
+    MAX_LENGTH_M,
     GEOM_BOX,
     GEOM_CAPSULE,
     GEOM_SPHERE,
@@ -61,6 +62,8 @@ DRIVE_DAMPING_PREFIX = "diffwalk:drive_damping:"
 """``<custom><numeric>`` name prefix (then a joint name) for the drive damper that an export
 with ``drives="position"`` folded into that joint's damping; the import takes it out again"""
 INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
+MAX_DEPTH = 256
+"""deepest nesting of bodies (and of default classes) imported (real humanoids: under 30)"""
 
 
 class MJCFWarning(UserWarning):
@@ -527,8 +530,10 @@ class _Importer:
             if key in a and a[key] not in (off, "0.0"):
                 self.error(node, f"attribute {key}={a[key]!r} is not supported")
 
-    def default(self, node: _Node, cls: str, inherited: dict[str, dict[str, str]]):
+    def default(self, node: _Node, cls: str, inherited: dict[str, dict[str, str]], depth: int = 1):
         """a class: its parent's attributes, updated by its own elements; then its children"""
+        if depth > MAX_DEPTH:
+            self.error(node, f"<default> classes nested more than {MAX_DEPTH} deep")
         own = {k: dict(v) for k, v in inherited.items()}
         for c in node.children:
             if c.tag in ("geom", "joint"):
@@ -543,7 +548,7 @@ class _Importer:
                     self.error(c, "a nested <default> needs a class")
                 if sub in self.defaults:
                     self.error(c, f"class {sub!r} defined twice")
-                self.default(c, sub, own)
+                self.default(c, sub, own, depth + 1)
 
     def worldbody(self, node: _Node):
         for c in node.children:
@@ -567,7 +572,9 @@ class _Importer:
                 self.error(c, "unknown element in <worldbody>")
 
     # bodies -------------------------------------------------------------------------------
-    def body(self, node: _Node, parent: str | None, childclass: str):
+    def body(self, node: _Node, parent: str | None, childclass: str, depth: int = 1):
+        if depth > MAX_DEPTH:
+            self.error(node, f"bodies nested more than {MAX_DEPTH} deep")
         a = node.attrib
         childclass = a.get("childclass", childclass)
         if childclass not in self.defaults:
@@ -618,7 +625,7 @@ class _Importer:
             if len(body.axes) > 3:
                 self.error(node, f"{len(body.axes)} hinge axes; at most 3 per body are supported")
         for c in children:
-            self.body(c, name, childclass)
+            self.body(c, name, childclass, depth + 1)
 
     def free_joint(self, node: _Node, cls: str):
         if node.tag == "joint":
@@ -689,6 +696,9 @@ class _Importer:
         need = {"sphere": 1, "capsule": 2, "box": 3}[kind] if half is None else 1
         if size.size < need or np.any(size[:need] <= 0):
             self.error(node, f"size: a {kind} needs {need} positive number{'s' if need > 1 else ''}")
+        if np.any(np.abs(size[:need]) > MAX_LENGTH_M) or np.any(np.abs(pos) > MAX_LENGTH_M) or \
+                (half is not None and half > MAX_LENGTH_M):
+            self.error(node, f"a size or position beyond {MAX_LENGTH_M:g} m (its volume and inertia overflow)")
         contact = int(self.number(node, a, "contype", 1)) != 0 or int(self.number(node, a, "conaffinity", 1)) != 0
         common = dict(pos=tuple(pos), quat=tuple(quat), contact=contact)
         if kind == "sphere":

@@ -44,8 +44,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from ..textfiles import ParseFailure, brief, decode, load_yaml
 from .articulation import (
     SHAPES,
     Articulation,
@@ -78,42 +78,26 @@ _LETTERS = {
 }
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """safe_load that rejects duplicate keys instead of silently keeping the last"""
-
-
-def _construct_mapping(loader, node, deep=False):
-    seen = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise CharacterError(
-                f"line {key_node.start_mark.line + 1}: duplicate key {key!r}"
-            )
-        seen[key] = True
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
 def _check_keys(d, allowed, where):
     if not isinstance(d, dict):
         raise CharacterError(f"{where}: expected a mapping, got {type(d).__name__}")
-    unknown = sorted(set(d) - set(allowed))
+    unknown = sorted(set(d) - set(allowed), key=str)  # YAML keys may be numbers too
     if unknown:
         raise CharacterError(
-            f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+            f"{where}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(brief, unknown))}; "
             f"expected one of {', '.join(sorted(allowed))}"
         )
 
 
 def _num(v, where, positive=False, nonneg=False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise CharacterError(f"{where}: expected a number, got {v!r}")
-    v = float(v)
+        raise CharacterError(f"{where}: expected a number, got {brief(v)}")
+    try:
+        v = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        v = math.inf
     if not math.isfinite(v):
-        raise CharacterError(f"{where}: expected a finite number, got {v!r}")
+        raise CharacterError(f"{where}: expected a finite number, got {brief(v)}")
     if positive and v <= 0:
         raise CharacterError(f"{where}: must be positive, got {v:g}")
     if nonneg and v < 0:
@@ -123,7 +107,7 @@ def _num(v, where, positive=False, nonneg=False) -> float:
 
 def _vec(v, n, where) -> tuple[float, ...]:
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        raise CharacterError(f"{where}: expected a list of {n} numbers, got {v!r}")
+        raise CharacterError(f"{where}: expected a list of {n} numbers, got {brief(v)}")
     return tuple(_num(x, f"{where}[{i}]") for i, x in enumerate(v))
 
 
@@ -141,14 +125,14 @@ def _drive(d, base: DriveSpec | None, where) -> DriveSpec | None:
 
 def _geom(s, where, contact_default=True) -> GeomSpec:
     if not isinstance(s, dict):
-        raise CharacterError(f"{where}: expected a mapping with 'type', got {s!r}")
+        raise CharacterError(f"{where}: expected a mapping with 'type', got {brief(s)}")
     t = s.get("type")
     if t not in SHAPES:
-        raise CharacterError(f"{where}.type: unknown shape {t!r}; expected one of {', '.join(SHAPES)}")
+        raise CharacterError(f"{where}.type: unknown shape {brief(t)}; expected one of {', '.join(SHAPES)}")
     _check_keys(s, _SHAPE_KEYS[t], where)
     contact = s.get("contact", contact_default)
     if not isinstance(contact, bool):
-        raise CharacterError(f"{where}.contact: expected true or false, got {contact!r}")
+        raise CharacterError(f"{where}.contact: expected true or false, got {brief(contact)}")
     if t == "sphere":
         return GeomSpec("sphere", radius=_num(s.get("radius"), f"{where}.radius", positive=True),
                         pos=_vec(s.get("center", [0, 0, 0]), 3, f"{where}.center"), contact=contact)
@@ -164,13 +148,15 @@ def _geom(s, where, contact_default=True) -> GeomSpec:
     if "from" in s or "to" in s:
         for k in ("half_length", "center", "axis"):
             if k in s:
-                raise CharacterError(f"{where}: give either from/to or half_length/center/axis, not {k!r} too")
+                raise CharacterError(f"{where}: give either from/to or half_length/center/axis, not {brief(k)} too")
         a = np.array(_vec(s.get("from"), 3, f"{where}.from"))
         b = np.array(_vec(s.get("to"), 3, f"{where}.to"))
         return _capsule_between(a, b, r, contact, where)
     h = _num(s.get("half_length"), f"{where}.half_length", nonneg=True)
     c = np.array(_vec(s.get("center", [0, 0, 0]), 3, f"{where}.center"))
     ax = np.array(_vec(s.get("axis", [0, 0, 1]), 3, f"{where}.axis"))
+    if not np.linalg.norm(ax) > 1e-9:
+        raise CharacterError(f"{where}.axis: zero axis")
     return _capsule_between(c - h * ax / np.linalg.norm(ax), c + h * ax / np.linalg.norm(ax), r, contact, where)
 
 
@@ -198,7 +184,7 @@ def _axes(j, part, where) -> tuple[AxisSpec, ...]:
         for k, (letter, rng) in enumerate(j.items()):
             w = f"{where}.{letter}"
             if letter not in _LETTERS:
-                raise CharacterError(f"{w}: unknown axis {letter!r}; expected one of {', '.join(_LETTERS)}")
+                raise CharacterError(f"{w}: unknown axis {brief(letter)}; expected one of {', '.join(_LETTERS)}")
             lo, hi = _vec(rng, 2, w)
             if lo > hi:
                 raise CharacterError(f"{w}: lower limit {lo:g} > upper limit {hi:g}")
@@ -212,7 +198,7 @@ def _axes(j, part, where) -> tuple[AxisSpec, ...]:
             ax = a["axis"]
             if isinstance(ax, str):
                 if ax not in _LETTERS:
-                    raise CharacterError(f"{w}.axis: unknown axis {ax!r}; expected one of {', '.join(_LETTERS)} or 3 numbers")
+                    raise CharacterError(f"{w}.axis: unknown axis {brief(ax)}; expected one of {', '.join(_LETTERS)} or 3 numbers")
                 vec = _LETTERS[ax]
             else:
                 vec = _vec(ax, 3, f"{w}.axis")
@@ -228,7 +214,7 @@ def _axes(j, part, where) -> tuple[AxisSpec, ...]:
                 damping=None if "damping" not in a else _num(a["damping"], f"{w}.damping", nonneg=True),
             ))
     else:
-        raise CharacterError(f"{where}: expected a mapping of axes to [low, high] or a list of axes, got {j!r}")
+        raise CharacterError(f"{where}: expected a mapping of axes to [low, high] or a list of axes, got {brief(j)}")
     if len(out) > 3:
         raise CharacterError(f"{where}: at most 3 axes per joint, got {len(out)}")
     return tuple(out)
@@ -241,7 +227,7 @@ def parse_character(data, source: str = "<character>") -> Articulation:
         raise CharacterError(f"{source}: missing key 'parts'")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str):
-        raise CharacterError(f"{source}: name: expected a string, got {name!r}")
+        raise CharacterError(f"{source}: name: expected a string, got {brief(name)}")
     defaults = data.get("defaults") or {}
     _check_keys(defaults, _DEFAULT_KEYS, f"{source}: defaults")
     d_drive = _drive(defaults.get("drive", {}), None, f"{source}: defaults.drive") or DriveSpec()
@@ -253,10 +239,10 @@ def parse_character(data, source: str = "<character>") -> Articulation:
     parts = []
     for i, p in enumerate(parts_in):
         if not isinstance(p, dict):
-            raise CharacterError(f"{source}: parts[{i}]: expected a mapping, got {p!r}")
+            raise CharacterError(f"{source}: parts[{i}]: expected a mapping, got {brief(p)}")
         pname = p.get("name")
         if not isinstance(pname, str) or not pname:
-            raise CharacterError(f"{source}: parts[{i}].name: expected a non-empty string, got {pname!r}")
+            raise CharacterError(f"{source}: parts[{i}].name: expected a non-empty string, got {brief(pname)}")
         where = f"{source}: parts.{pname}"
         _check_keys(p, _PART_KEYS, where)
         if "mass" not in p:
@@ -266,7 +252,7 @@ def parse_character(data, source: str = "<character>") -> Articulation:
             raise CharacterError(f"{where}.mass: must be positive, got {mass:g}")
         parent = p.get("parent")
         if parent is not None and not isinstance(parent, str):
-            raise CharacterError(f"{where}.parent: expected a part name or null, got {parent!r}")
+            raise CharacterError(f"{where}.parent: expected a part name or null, got {brief(parent)}")
         if "shape" in p and "shapes" in p:
             raise CharacterError(f"{where}: give 'shape' or 'shapes', not both")
         shapes = p.get("shapes", [p["shape"]] if "shape" in p else [])
@@ -295,7 +281,7 @@ def parse_character(data, source: str = "<character>") -> Articulation:
                 raise CharacterError(f"{where}.inertia: must be positive definite")
         fall = p.get("fall_contact")
         if fall is not None and not isinstance(fall, bool):
-            raise CharacterError(f"{where}.fall_contact: expected true or false, got {fall!r}")
+            raise CharacterError(f"{where}.fall_contact: expected true or false, got {brief(fall)}")
         parts.append(PartSpec(
             name=pname, parent=parent, mass=mass, fall_contact=fall,
             pos=_vec(p.get("pos", [0, 0, 0]), 3, f"{where}.pos"),
@@ -336,7 +322,7 @@ def _presets(d, parts: dict[str, PartSpec], source: str) -> dict:
             raise CharacterError(f"{where}.parts: expected a mapping of part names to drives")
         for pn in per_part:
             if pn not in parts:
-                raise CharacterError(f"{where}.parts: unknown part {pn!r}; known parts: {', '.join(parts)}")
+                raise CharacterError(f"{where}.parts: unknown part {brief(pn)}; known parts: {', '.join(parts)}")
         drives = {}
         for pn, p in parts.items():
             if p.drive is None or not p.axes or p.parent is None:
@@ -369,21 +355,20 @@ def load_character(name_or_path: str | os.PathLike) -> Articulation:
 
         return load_mjcf(p)
     try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise CharacterError(f"{p}: cannot read: {e}") from None
+        text = decode(p.read_bytes())
+    except OSError as e:
+        raise CharacterError(f"{p}: cannot read: {e.strerror or e}") from None
+    except ParseFailure as e:
+        raise CharacterError(f"{p}: line {e.line}: {e.reason}") from None
     from .deepmimic import is_deepmimic_character, load_deepmimic_character
 
     if is_deepmimic_character(text):
         return load_deepmimic_character(p)
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)
-    except CharacterError as e:
-        raise CharacterError(f"{p}: {e}") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        raise CharacterError(f"{p}: {where}not valid YAML: {getattr(e, 'problem', e)}") from None
+        data = load_yaml(text, unique_keys=True)
+    except ParseFailure as e:
+        where = f"line {e.line}: " if e.line is not None else ""
+        raise CharacterError(f"{p}: {where}not valid YAML: {e.reason}") from None
     return parse_character(data, str(p))
 
 

@@ -15,7 +15,9 @@ threads). Observations, actions, rewards and terminations are exactly the gradie
 Autoreset is ``SAME_STEP``: a finished world is reset (reference state initialisation) within
 the step that ended it; the observation returned is the new episode's first, and the last one
 of the old episode is in ``infos["final_obs"]`` (masked by ``infos["_final_obs"]``).
-``infos["pose_error_m"]`` holds every world's pose error after the step.
+``infos["pose_error_m"]`` holds every world's pose error after the step, ``infos["nonfinite"]``
+whether its state became non-finite (NaN or inf: such a world terminates and is reset like any
+other; its final observation is zeros, its pose error NaN, its reward -1).
 
 :class:`ImitationGymEnv` is the same with one world, a plain ``gymnasium.Env`` (it passes
 ``gymnasium.utils.env_checker.check_env``).
@@ -70,11 +72,13 @@ class ImitationVectorEnv(gym.vector.VectorEnv):
             r = self.env.step(a)
             done = r.terminated | r.truncated
             obs = self._obs()
-            infos: dict = {"pose_error_m": r.pose_error.numpy().astype(np.float64)}
+            nonfinite = r.causes["nonfinite"].numpy().copy()
+            infos: dict = {"pose_error_m": r.pose_error.numpy().astype(np.float64), "nonfinite": nonfinite}
             if bool(done.any()):
                 final = np.zeros_like(obs)
                 mask = done.numpy()
                 final[mask] = obs[mask]
+                final[nonfinite] = 0.0  # never a NaN observation into the learner's buffers
                 self.env.reset(done)
                 obs = self._obs()
                 infos["final_obs"] = final

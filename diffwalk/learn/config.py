@@ -452,10 +452,15 @@ class ImitateConfig(ConfigBase):
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ImitateConfig":
         p = Path(path)
+        from ..textfiles import ParseFailure, decode, load_yaml
+
         try:
-            data = yaml.safe_load(p.read_text())
-        except (OSError, yaml.YAMLError) as e:
-            raise ConfigError(f"{p}: cannot read the configuration: {e}") from None
+            data = load_yaml(decode(p.read_bytes()))
+        except OSError as e:
+            raise ConfigError(f"{p}: cannot read the configuration: {e.strerror or e}") from None
+        except ParseFailure as e:
+            where = f"line {e.line}: " if e.line is not None else ""
+            raise ConfigError(f"{p}: {where}not a valid YAML configuration: {e.reason}") from None
         return cls.from_dict(data or {}, where=str(p))
 
 

@@ -27,11 +27,15 @@ refused unless ``--overwrite`` or ``--resume``):
 - ``config.yaml``, ``config.json``: the resolved configuration
 - ``reference.npz``: the reference (``diffwalk.motion.reference.Reference``)
 - ``policy.pt``: the policy's ``state_dict`` (``torch.load(..., weights_only=True)``) with the
-  best validation; ``policy_last.pt``: the last iterate; with PPO ``ppo_policy.pt`` (weights and
+  best validation; ``policy_last.pt``: the last iterate (only finite parameters are ever
+  written: a policy with a NaN leaves the file at the last finite one, with a note on stderr);
+  with PPO ``ppo_policy.pt`` (weights and
   observation statistics) and ``ppo_checkpoint.pt`` (its training state, weights only)
 - ``checkpoint.pt``: training state for ``--resume``
 - ``metrics.json``: per method the test (posture, global path, effort: mean and worst over
-  the starts), the validations (the best, the last five), steps and time; the robustness tests;
+  the starts), the validations (the best, the last five), steps and time, the training worlds
+  reset because their state became non-finite (``nan_world_resets``, also in ``history.csv`` and
+  the progress bar); the robustness tests;
   headline ``test/...`` keys; ``evaluation.json``, ``evaluation.md``, ``evaluation.png``: the
   robustness tests (also written by ``diffwalk evaluate RUN``)
 - ``motion.bvh``: the simulated motion from the clip's start on the character's skeleton
@@ -129,6 +133,23 @@ def _atomic_torch_save(obj, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def finite_weights(sd) -> bool:
+    """whether every floating-point tensor of a state_dict (or None) is finite"""
+    return sd is not None and all(bool(torch.isfinite(v).all()) for v in sd.values()
+                                  if torch.is_tensor(v) and v.is_floating_point())
+
+
+def save_finite_policy(sd, path: Path, what: str = "the policy") -> bool:
+    """write the policy ``sd`` to ``path`` only if its parameters are finite; otherwise leave the
+    file as it is (the last finite policy written there, if any), say so on stderr, return False"""
+    if finite_weights(sd):
+        _atomic_torch_save(sd, path)
+        return True
+    print(f"diffwalk imitate: {what} has non-finite parameters: not written; {path.name} keeps the last "
+          f"finite policy" + ("" if path.is_file() else " (none yet)"), file=sys.stderr)
+    return False
+
+
 class _Writer:
     """TensorBoard scalars (one subdirectory per method) and the progress bar."""
 
@@ -159,6 +180,8 @@ class _Writer:
                            f"{self.val['val/pose_error_m']:.3f}m")
         if "train/grad_norm" in m:
             post["grad"] = f"{m['train/grad_norm']:.2g}"
+        if m.get("train/nan_world_resets"):
+            post["nan_resets"] = int(m["train/nan_world_resets"])
         self.bar.set_postfix(post, refresh=False)
 
     def close(self):
@@ -307,12 +330,16 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
         if not _eval_schedule(counter["it"], g.eval_every):
             return {}
         m = validate(p)
-        if better(m, best["metrics"]):
+        if better(m, best["metrics"]) and finite_weights(p.state_dict()):
             best["metrics"] = dict(m)
             best["policy"] = copy.deepcopy(p.state_dict())
         return m
 
     def save(state):
+        if not finite_weights(state["policy"]):  # train() never gets there: it keeps its policy finite
+            print("diffwalk imitate: the policy has non-finite parameters: checkpoint.pt and policy_last.pt keep "
+                  "the last finite one", file=sys.stderr)
+            return
         blob = {"gradient": {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
                              "done": False}}
         if ckpt_prev := _existing_ckpt(out):
@@ -339,13 +366,16 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     last_policy = MLPPolicy(env.observation_size, env.action_size, cfg.policy)
     last_policy.load_state_dict(last_sd)
     m_last = validate(last_policy)
-    if better(m_last, best["metrics"]):
+    if finite_weights(last_sd) and (better(m_last, best["metrics"]) or not finite_weights(best["policy"])):
         best["metrics"], best["policy"] = dict(m_last), copy.deepcopy(last_sd)
-    blob = _existing_ckpt(out) or {}
-    blob["gradient"] = {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"], "done": True}
-    _atomic_torch_save(blob, out / "checkpoint.pt")
-    _atomic_torch_save(last_sd, out / "policy_last.pt")
-    _atomic_torch_save(best["policy"], out / "policy.pt")
+    if finite_weights(state["policy"]) and finite_weights(best["policy"]):
+        blob = _existing_ckpt(out) or {}
+        blob["gradient"] = {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
+                            "done": True}
+        _atomic_torch_save(blob, out / "checkpoint.pt")
+    save_finite_policy(last_sd, out / "policy_last.pt", "the last policy")
+    if not save_finite_policy(best["policy"], out / "policy.pt", "the best policy"):
+        raise UsageError(f"{out}: training gave no policy with finite parameters")
     policy.load_state_dict(best["policy"])
     policy.eval()
     env.close()
@@ -354,6 +384,7 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
             "stopped_early": bool(state.get("stopped_early")),
             "env_steps": int(state["env_steps"]), "train_wall_seconds": float(state["wall_seconds"]),
             "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds,
+            "nan_world_resets": int(state.get("nan_world_resets", 0)),
             "pushes": getattr(env.randomizer, "pushes", 0)}
 
 
@@ -474,6 +505,7 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
             last, _ = test_rollouts(r["last_policy"], art, pb, cfg.env, cfg.loss, cfg.eval)
             sec["last_iterate"] = _headline(last)
             sec["skipped_batches"] = r["skipped_batches"]
+            sec["nan_world_resets"] = r.get("nan_world_resets", 0)
             sec["training_pushes"] = r.get("pushes", 0)
             sec["stopped_early"] = r.get("stopped_early", False)
         summary[method] = sec

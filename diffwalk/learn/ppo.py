@@ -53,7 +53,8 @@ class SB3VecEnv(VecEnv):
     def step_wait(self):
         obs, rew, term, trunc, info = self.venv.step(self._actions)
         done = term | trunc
-        infos = [{"pose_error_m": float(info["pose_error_m"][i])} for i in range(self.num_envs)]
+        infos = [{"pose_error_m": float(info["pose_error_m"][i]), "nonfinite": bool(info["nonfinite"][i])}
+                 for i in range(self.num_envs)]
         if "final_obs" in info:
             for i in np.nonzero(info["_final_obs"])[0]:
                 infos[i]["terminal_observation"] = info["final_obs"][i].astype(np.float32)
@@ -117,6 +118,8 @@ class _Callback(BaseCallback):
         """evaluations five times as often up to this many steps (the gradient method's schedule)"""
         self.next_eval = self._next(steps0)
         self.pe_acc, self.rew_acc, self.n_acc = 0.0, 0.0, 0
+        self.nan_resets = int(history[-1].get("train/nan_world_resets", 0)) if history else 0
+        """worlds reset because their state became non-finite (cumulative, as the gradient method's)"""
         self.W = W
         self.t_last = time.perf_counter()
         self.steps_last = steps0
@@ -131,7 +134,9 @@ class _Callback(BaseCallback):
     def _on_step(self) -> bool:
         infos = self.locals.get("infos", [])
         if infos:
-            self.pe_acc += float(np.mean([i["pose_error_m"] for i in infos]))
+            pe = [i["pose_error_m"] for i in infos if not i.get("nonfinite")]
+            self.nan_resets += len(infos) - len(pe)
+            self.pe_acc += float(np.mean(pe)) if pe else 0.0
             self.n_acc += 1
         rew = self.locals.get("rewards")
         if rew is not None:
@@ -144,6 +149,7 @@ class _Callback(BaseCallback):
             m = {
                 "train/pose_error_m": self.pe_acc / max(self.n_acc, 1),
                 "train/deepmimic_reward": self.rew_acc / max(self.n_acc, 1),
+                "train/nan_world_resets": self.nan_resets,
                 "time/env_steps": steps, "time/wall_seconds": self.wall(),
                 "time/env_steps_per_second": (steps - self.steps_last) / max(now - self.t_last, 1e-9),
             }

@@ -13,8 +13,15 @@ in SHAC (without its critic):
   ground, a non-finite state) is put back on the reference state at its current time, which
   also cuts its gradient there; episodes that reach ``episode_seconds`` restart at a random
   phase (reference state initialisation);
+- a world whose state becomes non-finite (NaN or inf in q or qd: an exploding contact) is
+  replayed like that, and besides: its loss of that step is left out (zero), and the gradient
+  reaching the policy through its actions of the window is zero, so that one world's NaN
+  never reaches the loss, the gradient or the other worlds; such resets are counted
+  (``train/nan_world_resets``, cumulative);
 - the gradient is clipped to a global norm; a batch whose loss or gradient is not finite is
-  skipped (the parameters stay as they are) and reported;
+  skipped (the parameters stay as they are) and reported; an update that would make a
+  parameter non-finite is undone (the last finite parameters are restored, Adam's moments
+  restarted) and counted as a skipped batch, so the policy is always finite;
 - Adam with a cosine learning-rate decay over ``lr_decay_steps`` (default ``max_env_steps``), then
   held at ``lr_final``;
 - optionally Gaussian noise on the training worlds' actions (``action_noise``), a perturbation
@@ -22,6 +29,7 @@ in SHAC (without its critic):
 
 Metric names are namespaced: ``train/loss``, ``train/pose_error_m``, ``train/grad_norm``,
 ``train/replay_rate``, ``train/deepmimic_reward``, ``train/lr``, ``train/skipped_batches``,
+``train/nan_world_resets``,
 ``time/env_steps``, ``time/wall_seconds``, ``time/env_steps_per_second``; ``eval/...`` from
 ``eval_fn``. ``progress_fn(step, metrics)`` is called after every iteration with the env step
 count.
@@ -76,7 +84,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     """
     log = log or (lambda s: print(s, file=sys.stderr))
     opt = torch.optim.Adam(policy.parameters(), lr=lr, weight_decay=weight_decay)
-    it, env_steps, wall0, skipped = 0, 0, 0.0, 0
+    it, env_steps, wall0, skipped, nan_resets = 0, 0, 0.0, 0, 0
     history: list[dict] = []
     noise_gen = torch.Generator().manual_seed(int(seed) + 12345)
     copt = torch.optim.Adam(critic.parameters(), lr=critic_lr) if critic is not None else None
@@ -94,6 +102,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         torch.set_rng_state(resume["torch_rng"])
         it, env_steps, wall0 = int(resume["iteration"]), int(resume["env_steps"]), float(resume["wall_seconds"])
         skipped = int(resume["skipped_batches"])
+        nan_resets = int(resume.get("nan_world_resets", 0))
         history = list(resume["history"])
         noise_gen.set_state(resume["noise_rng"])
         if critic is not None:
@@ -119,7 +128,8 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     def state() -> dict:
         st = {"policy": policy.state_dict(), "optimizer": opt.state_dict(), "env": env.state_dict(),
               "torch_rng": torch.get_rng_state(), "noise_rng": noise_gen.get_state(), "iteration": it,
-              "env_steps": env_steps, "wall_seconds": wall(), "skipped_batches": skipped, "history": history}
+              "env_steps": env_steps, "wall_seconds": wall(), "skipped_batches": skipped,
+              "nan_world_resets": nan_resets, "history": history}
         if critic is not None:
             st["critic"] = critic.state_dict()
             st["critic_optimizer"] = copt.state_dict()
@@ -129,6 +139,8 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         return st
 
     stopped = bool(resume.get("stopped_early", False)) if resume is not None else False
+    last_finite = [p.detach().clone() for p in policy.parameters()]
+    nan_logged = False
     while env_steps < max_env_steps and wall() < max_minutes * 60.0 and not stopped:
         cur_lr = _lr_at(lr, lr_final, env_steps / (lr_decay_steps or max_env_steps))
         for g in opt.param_groups:
@@ -140,17 +152,26 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         replays = 0
         obs_seen, losses, dones = [], [], []
         causes: dict[str, int] = {}
+        nan_worlds = torch.zeros(W, dtype=torch.bool)  # worlds whose state went non-finite in this window
         for t in range(horizon):
             obs = env.observe()
             obs_seen.append(obs.detach())
             action = policy(obs)
             if action_noise > 0:
                 action = action + action_noise * torch.randn(action.shape, generator=noise_gen, dtype=action.dtype)
+            if action.requires_grad:  # a NaN world's gradient stops at its actions (see the module docstring)
+                action.register_hook(lambda g, bad=nan_worlds: torch.where(bad[:, None], torch.zeros_like(g), g))
             r = env.step(action)
-            total = total + (gamma ** t if critic is not None else 1.0) * r.loss.mean()
-            losses.append(r.loss.detach())
+            nonfinite = r.causes["nonfinite"]
+            if bool(nonfinite.any()):
+                nan_worlds |= nonfinite  # in place: the hooks see it at backward time
+                nan_resets += int(nonfinite.sum())
+            step_loss = torch.where(nonfinite, torch.zeros_like(r.loss), r.loss)
+            total = total + (gamma ** t if critic is not None else 1.0) * step_loss.mean()
+            losses.append(step_loss.detach())
             dones.append(r.terminated)
-            pe_sum += r.pose_error.mean()
+            pe_sum += torch.where(nonfinite, torch.zeros_like(r.pose_error), r.pose_error).sum() / max(
+                int((~nonfinite).sum()), 1)
             rew_sum += r.reward.mean()
             replays += int(r.terminated.sum())
             for c, v in r.causes.items():
@@ -174,6 +195,17 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         if ok:
             torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
             opt.step()
+            if all(bool(torch.isfinite(p).all()) for p in policy.parameters()):
+                last_finite = [p.detach().clone() for p in policy.parameters()]
+            else:
+                with torch.no_grad():
+                    for p, keep in zip(policy.parameters(), last_finite):
+                        p.copy_(keep)
+                opt.state.clear()
+                skipped += 1
+                ok = False
+                log(f"train: iteration {it}: the update made parameters non-finite; restored the last finite "
+                    f"ones and restarted Adam's moments ({skipped} batches skipped so far)")
         else:
             skipped += 1
             opt.zero_grad(set_to_none=True)
@@ -193,6 +225,11 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
         bad = ~(torch.isfinite(env.q).all(1) & torch.isfinite(env.qd).all(1))
         if bool(bad.any()):
             env.replay(bad)
+            nan_resets += int(bad.sum())
+        if bool(nan_worlds.any()) and not nan_logged:  # said once a run; the metrics count them all
+            nan_logged = True
+            log(f"train: iteration {it}: {int(nan_worlds.sum())} world(s) with a non-finite state reset to the "
+                f"reference; their loss left out, their gradient zero (train/nan_world_resets counts them)")
         policy.norm.update(torch.cat(obs_seen))
         if avg is not None:
             with torch.no_grad():
@@ -211,6 +248,7 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
             **{f"train/replay_{c}": v / (W * horizon) for c, v in causes.items()},
             "train/lr": cur_lr,
             "train/skipped_batches": skipped,
+            "train/nan_world_resets": nan_resets,
             **({"train/critic_loss": closs} if critic is not None else {}),
             "time/env_steps": env_steps,
             "time/wall_seconds": wall(),

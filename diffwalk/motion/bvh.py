@@ -161,8 +161,20 @@ class _Tokens:
         return value, line
 
 
-def _parse_joint(tok: _Tokens, nodes: list[_Node], parent: int, seen: dict[str, int]) -> None:
+MAX_DEPTH = 256
+"""deepest chain of joints read (real skeletons: under 30)"""
+
+
+def _count(text: str) -> int | None:
+    """``text`` as a count, else None: ASCII digits only (``str.isdigit`` also takes ``²``), at
+    most 18 of them (``int()`` refuses thousands of digits with a ValueError)"""
+    return int(text) if text.isascii() and text.isdigit() and len(text) <= 18 else None
+
+
+def _parse_joint(tok: _Tokens, nodes: list[_Node], parent: int, seen: dict[str, int], depth: int = 1) -> None:
     name, line = tok.next("a joint name")
+    if depth > MAX_DEPTH:
+        raise tok.error(line, f"joints nested more than {MAX_DEPTH} deep")
     if name in "{}":
         raise tok.error(line, f"expected a joint name, found {name!r}")
     if name in seen:
@@ -180,9 +192,13 @@ def _parse_joint(tok: _Tokens, nodes: list[_Node], parent: int, seen: dict[str, 
     if word != "CHANNELS":
         raise tok.error(at, f"expected CHANNELS of joint {name!r}, found {word!r}")
     count_text, at = tok.next("the channel count")
-    if not count_text.isdigit():
+    channel_count = _count(count_text)
+    if channel_count is None:
         raise tok.error(at, f"expected the channel count of joint {name!r}, found {count_text!r}")
-    for _ in range(int(count_text)):
+    if channel_count > 6:
+        raise tok.error(at, f"joint {name!r} declares {channel_count} channels; a joint has at most 6 "
+                            f"(3 positions, 3 rotations)")
+    for _ in range(channel_count):
         channel, at = tok.next(f"a channel name of joint {name!r}")
         kind_axis = _CHANNELS.get(channel.lower())
         if kind_axis is None:
@@ -195,7 +211,7 @@ def _parse_joint(tok: _Tokens, nodes: list[_Node], parent: int, seen: dict[str, 
     while True:
         word, at = tok.next(f"JOINT, End Site or '}}' closing joint {name!r}")
         if word == "JOINT":
-            _parse_joint(tok, nodes, index, seen)
+            _parse_joint(tok, nodes, index, seen, depth + 1)
         elif word == "End":
             tok.expect("Site")
             tok.expect("{")
@@ -287,10 +303,10 @@ def read_bvh(path: str | os.PathLike, *, units: str | float = "auto", up: str = 
         raise tok.error(line, f"expected MOTION after the hierarchy, found {word!r}")
     tok.expect("Frames:")
     count_text, count_line = tok.next("the frame count")
-    if not count_text.isdigit():
+    count = _count(count_text)
+    if count is None:
         raise tok.error(count_line, f"expected the frame count after 'Frames:', found "
                                     f"{count_text!r}")
-    count = int(count_text)
     if count == 0:
         raise tok.error(count_line, "the file has zero frames; a clip needs at least one")
     tok.expect("Frame")

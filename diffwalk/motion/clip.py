@@ -25,6 +25,11 @@ from .errors import MotionError
 from .rotations import quat_mul, quat_rotate, quat_slerp
 
 
+MAX_COORDINATE_M = 1e6
+"""largest |coordinate| [m] of a clip's offsets and translations: a thousand kilometres is no
+motion capture, and beyond it sums of positions start to lose everything but their size"""
+
+
 def forward_kinematics(parents: np.ndarray, local_rot: np.ndarray,
                        local_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World rotations (nf, nj, 4) and positions (nf, nj, 3) of a skeleton.
@@ -122,6 +127,10 @@ class Clip:
         for name, a in (("offsets", offsets), ("local_rot", local_rot), ("local_pos", local_pos)):
             if not np.all(np.isfinite(a)):
                 fail(f"{name} has values that are not finite")
+        for name, a in (("offsets", offsets), ("local_pos", local_pos)):
+            if a.size and np.max(np.abs(a)) > MAX_COORDINATE_M:
+                fail(f"{name} has a coordinate of {np.max(np.abs(a)):.3g} m, beyond the {MAX_COORDINATE_M:g} m a "
+                     f"motion may span (wrong units?)")
         norm = np.linalg.norm(local_rot, axis=-1, keepdims=True)
         if np.any(norm < 1e-6):
             fail("local_rot has zero quaternions")

@@ -15,13 +15,13 @@ top, the toe tips on the sole and the hands can be tracked.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
 
 import numpy as np
 
+from ..textfiles import ParseFailure, brief, decode, load_json
 from .axes import file_to_world
 from .clip import Clip, end_site_name
 from .errors import MotionError
@@ -100,12 +100,13 @@ def read_deepmimic(path: str | os.PathLike) -> Clip:
     where = str(path)
     data = path.read_bytes()
     try:
-        text = data.decode("utf-8")
-        motion = json.loads(text)
-    except UnicodeDecodeError:
+        text = decode(data)
+    except ParseFailure:
         raise MotionError(f"{where}:1: not a text file") from None
-    except json.JSONDecodeError as e:
-        raise MotionError(f"{where}:{e.lineno}: not valid JSON: {e.msg}") from None
+    try:
+        motion = load_json(text)
+    except ParseFailure as e:
+        raise MotionError(f"{where}:{e.line or 1}: not valid JSON: {e.reason}") from None
     if isinstance(motion, dict) and "Skeleton" in motion and "Frames" not in motion:
         raise MotionError(f"{where}:1: a DeepMimic character file (it has a Skeleton), not a "
                           f"motion file")
@@ -132,10 +133,10 @@ def read_deepmimic(path: str | os.PathLike) -> Clip:
                               f"humanoid3d), found {found}")
         for i, v in enumerate(row):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise MotionError(f"{where}:{line}: frame {k + 1}, value {i + 1} is {v!r}, "
+                raise MotionError(f"{where}:{line}: frame {k + 1}, value {i + 1} is {brief(v)}, "
                                   f"expected a number")
-            if not math.isfinite(v):
-                raise MotionError(f"{where}:{line}: frame {k + 1}, value {i + 1} is {v}, "
+            if not (math.isfinite(v) if isinstance(v, float) else abs(v) < 1e308):  # an int of 400 digits too
+                raise MotionError(f"{where}:{line}: frame {k + 1}, value {i + 1} is {brief(v)}, "
                                   f"expected a finite number")
         rows.append(row)
     table = np.array(rows, dtype=float)
@@ -177,7 +178,7 @@ def read_deepmimic(path: str | os.PathLike) -> Clip:
 
     loop = motion.get("Loop")
     if loop is not None and loop not in ("wrap", "none", "clamp"):
-        raise MotionError(f"{where}:1: \"Loop\" is {loop!r}; expected \"wrap\", \"none\" or \"clamp\"")
+        raise MotionError(f"{where}:1: \"Loop\" is {brief(loop)}; expected \"wrap\", \"none\" or \"clamp\"")
     m = file_to_world("deepmimic")
     return Clip(loop=None if loop is None else loop == "wrap",
                 joint_names=tuple(names), parents=np.array(parents),

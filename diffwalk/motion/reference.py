@@ -8,21 +8,19 @@ A Reference is what retargeting (``diffwalk retarget``) and trajectory optimizat
 from __future__ import annotations
 
 import json
+import math
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..textfiles import ParseFailure, load_json, one_line
 from .errors import MotionError
 
 FORMAT_VERSION = 1
-
-
-def _ro(a, dtype=np.float64):
-    a = np.array(a, dtype=dtype)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,26 +51,51 @@ class Reference:
     """JSON-serialisable metadata (retarget errors, solver report, ...)"""
 
     def __post_init__(self):
-        T = len(self.q)
+        where = self.source or "reference"
+
+        def array(name, value, dtype, ndim):
+            try:
+                a = np.array(value, dtype=dtype)
+            except (TypeError, ValueError, OverflowError):
+                raise MotionError(f"{where}: {name} is not an array of {np.dtype(dtype).name} values") from None
+            if a.ndim != ndim:
+                raise MotionError(f"{where}: {name} has {a.ndim} dimensions, expected {ndim}")
+            if dtype is np.float64 and not np.all(np.isfinite(a)):
+                raise MotionError(f"{where}: {name} has values that are not finite")
+            a.flags.writeable = False
+            return a
+
+        q = array("q", self.q, np.float64, 2)
+        T = len(q)
         if T < 2:
-            raise MotionError(f"{self.source or 'reference'}: needs at least 2 frames, got {T}")
-        for name, shape in (("qd", (T, self.q.shape[1] - 1)), ("body_pos", (T,) + tuple(self.body_pos.shape[1:]))):
-            if getattr(self, name).shape != shape:
-                raise MotionError(f"{self.source or 'reference'}: {name} has shape {getattr(self, name).shape}, "
-                                  f"expected {shape}")
-        if self.contacts.shape != (T, len(self.contact_bodies)):
-            raise MotionError(f"{self.source or 'reference'}: contacts has shape {self.contacts.shape}, expected "
-                              f"({T}, {len(self.contact_bodies)})")
-        phase = np.arange(T) / T if self.phase is None else self.phase
-        for name, value, dtype in (("q", self.q, np.float64), ("qd", self.qd, np.float64),
-                                   ("body_pos", self.body_pos, np.float64), ("contacts", self.contacts, bool),
-                                   ("phase", phase, np.float64)):
-            arr = _ro(value, dtype)
-            if dtype is np.float64 and not np.all(np.isfinite(arr)):
-                raise MotionError(f"{self.source or 'reference'}: {name} has values that are not finite")
-            object.__setattr__(self, name, arr)
-        object.__setattr__(self, "contact_bodies", tuple(self.contact_bodies))
-        object.__setattr__(self, "fps", float(self.fps))
+            raise MotionError(f"{where}: needs at least 2 frames, got {T}")
+        if q.shape[1] < 8:
+            raise MotionError(f"{where}: q has {q.shape[1]} coordinates per frame; a character has at least 8 "
+                              f"(root position, root quaternion, a hinge)")
+        arrays = {"q": q, "qd": array("qd", self.qd, np.float64, 2),
+                  "body_pos": array("body_pos", self.body_pos, np.float64, 3),
+                  "contacts": array("contacts", self.contacts, bool, 2),
+                  "phase": array("phase", np.arange(T) / T if self.phase is None else self.phase, np.float64, 1)}
+        names = tuple(self.contact_bodies)
+        expected = {"qd": (T, q.shape[1] - 1), "body_pos": (T, arrays["body_pos"].shape[1], 3),
+                    "contacts": (T, len(names)), "phase": (T,)}
+        for name, shape in expected.items():
+            if arrays[name].shape != shape:
+                raise MotionError(f"{where}: {name} has shape {arrays[name].shape}, expected {shape}")
+        if not all(isinstance(n, str) for n in names):
+            raise MotionError(f"{where}: contact_bodies must be body names")
+        try:
+            fps = float(self.fps)
+        except (TypeError, ValueError):
+            fps = math.nan
+        if not (math.isfinite(fps) and fps > 0):
+            raise MotionError(f"{where}: fps must be a positive number, got {self.fps}")
+        if not isinstance(self.info, dict):
+            raise MotionError(f"{where}: info must be a mapping, got {type(self.info).__name__}")
+        for name, a in arrays.items():
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "contact_bodies", names)
+        object.__setattr__(self, "fps", fps)
 
     @property
     def frame_count(self) -> int:
@@ -96,26 +119,86 @@ class Reference:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Reference":
+        """a saved reference; :class:`MotionError` for anything that is not one (a damaged zip,
+        arrays of the wrong kind, a header that declares more data than the file holds)"""
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as z:
-                keys = set(z.files)
-                need = {"format_version", "character", "q", "qd", "body_pos", "contacts", "contact_bodies", "fps"}
-                missing = sorted(need - keys)
-                if missing:
-                    raise MotionError(f"{path}: not a diffwalk reference (missing {', '.join(missing)})")
-                if int(z["format_version"]) > FORMAT_VERSION:
-                    raise MotionError(f"{path}: reference format {int(z['format_version'])} is newer than this "
-                                      f"diffwalk ({FORMAT_VERSION})")
-                return cls(
-                    character=str(z["character"]), q=z["q"], qd=z["qd"], body_pos=z["body_pos"],
-                    contacts=z["contacts"], contact_bodies=tuple(str(s) for s in z["contact_bodies"]),
-                    fps=float(z["fps"]), phase=z["phase"] if "phase" in keys else None,
-                    loop=bool(z["loop"]) if "loop" in keys else False,
-                    source=str(z["source"]) if "source" in keys else str(path),
-                    info=json.loads(str(z["info"])) if "info" in keys else {},
-                )
-        except (OSError, ValueError, KeyError) as e:
-            if isinstance(e, MotionError):
-                raise
-            raise MotionError(f"{path}: cannot read reference: {e}") from None
+            arrays = _read_npz(path)
+        except MotionError:
+            raise
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error, NotImplementedError) as e:
+            raise MotionError(f"{path}: cannot read reference: {one_line(e)}") from None
+        missing = sorted(NEEDED - set(arrays))
+        if missing:
+            raise MotionError(f"{path}: not a diffwalk reference (missing {', '.join(missing)})")
+
+        def scalar(key, kind, default=None):
+            if key not in arrays:
+                return default
+            a = arrays[key]
+            if a.ndim != 0 or a.dtype.kind not in kind:
+                raise MotionError(f"{path}: {key} must be a single {'text' if kind == 'U' else 'number'}, "
+                                  f"got an array of shape {a.shape} and type {a.dtype}")
+            return a.item()
+
+        version = scalar("format_version", "iu")
+        if version > FORMAT_VERSION:
+            raise MotionError(f"{path}: reference format {version} is newer than this diffwalk ({FORMAT_VERSION})")
+        info = {}
+        if "info" in arrays:
+            try:
+                info = load_json(scalar("info", "U"))
+            except ParseFailure as e:
+                raise MotionError(f"{path}: info is not valid JSON: {e.reason}") from None
+        names = arrays["contact_bodies"]
+        if names.ndim != 1 or names.dtype.kind != "U":
+            raise MotionError(f"{path}: contact_bodies must be a list of body names")
+        return cls(
+            character=scalar("character", "U"), q=arrays["q"], qd=arrays["qd"], body_pos=arrays["body_pos"],
+            contacts=arrays["contacts"], contact_bodies=tuple(str(s) for s in names),
+            fps=scalar("fps", "fiu"), phase=arrays.get("phase"), loop=bool(scalar("loop", "biu", False)),
+            source=scalar("source", "U", str(path)), info=info,
+        )
+
+
+NEEDED = {"format_version", "character", "q", "qd", "body_pos", "contacts", "contact_bodies", "fps"}
+"""the arrays every reference file has"""
+MAX_BYTES = 1 << 30
+"""the most array data a reference file may hold (an hour at 120 fps is about 0.4 GB)"""
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """the arrays of an ``.npz``, each header checked before its data is read: no pickles
+    (object arrays), no array that declares more data than its zip member holds, at most
+    :data:`MAX_BYTES` in all"""
+    from numpy.lib import format as npy
+
+    out, total = {}, 0
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            key = info.filename[:-4]
+            with z.open(info) as f:
+                version = npy.read_magic(f)
+                if version not in ((1, 0), (2, 0)):  # what numpy writes for arrays of numbers and text
+                    raise MotionError(f"{path}: cannot read reference: {key!r}: .npy format version {version}, "
+                                      f"expected 1.0 or 2.0")
+                header = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+                shape, fortran, dtype = header(f)
+                if dtype.hasobject:
+                    raise MotionError(f"{path}: cannot read reference: {key!r} holds Python objects (a pickle), "
+                                      f"which diffwalk does not load; a reference holds numbers and text only")
+                nbytes = math.prod(shape) * dtype.itemsize
+                total += nbytes
+                if nbytes > info.file_size or total > MAX_BYTES:
+                    raise MotionError(f"{path}: cannot read reference: {key!r} declares {nbytes} bytes of data, "
+                                      + ("more than the file holds" if nbytes > info.file_size else
+                                         f"over the {MAX_BYTES >> 20} MiB a reference may hold"))
+                count = math.prod(shape)
+                data = f.read(nbytes)
+                if len(data) != nbytes:
+                    raise MotionError(f"{path}: cannot read reference: {key!r} is truncated")
+                a = np.frombuffer(data, dtype=dtype, count=count) if count else np.zeros(0, dtype)
+                out[key] = a.reshape(shape[::-1]).T if fortran else a.reshape(shape)
+    return out

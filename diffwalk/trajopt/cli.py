@@ -1,4 +1,13 @@
-"""``diffwalk trajopt PROBLEM.yaml --out DIR``: a periodic gait by direct collocation.
+"""``diffwalk trajopt PROBLEM.yaml --out DIR``: trajectory optimisation from a problem file.
+
+The file's ``method`` picks how: ``collocation`` (the default; a periodic gait by direct
+collocation, below) or ``shooting`` / ``multiple_shooting`` (controls optimised through the
+Warp simulator itself with nlopt or Adam: :mod:`diffwalk.trajopt.shooting`, whose runner
+documents its run directory). ``--compare OTHER.yaml`` solves a second problem too and writes
+``compare.md`` / ``compare.json`` side by side (time, tracking error of each Warp replay against
+the first problem's reference clip, drift of each replay from its own solution).
+
+Collocation:
 
 Reads the problem file (:mod:`diffwalk.trajopt.problem`), builds the warm start (a retargeted
 clip or the standing pose), solves the collocation problem with IPOPT
@@ -30,7 +39,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default=None, help="run directory (default runs/trajopt-<time>)")
     parser.add_argument("--overwrite", action="store_true", help="replace files in an existing --out")
     parser.add_argument("--intervals", type=int, default=None, help="override mesh.intervals")
-    parser.add_argument("--method", default=None, help="override mesh.method")
+    parser.add_argument("--method", default=None,
+                        help="override mesh.method (collocation: trapezoidal | hermite_simpson | radau) or the method "
+                             "of a shooting problem (shooting | multiple_shooting)")
+    parser.add_argument("--algorithm", default=None,
+                        help="shooting problems: override solver.algorithm (alm | lbfgs | mma | slsqp | auglag | adam)")
+    parser.add_argument("--segments", type=int, default=None, help="shooting problems: override segments")
+    parser.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
+                        help="shooting problems: override solver.max_seconds")
+    parser.add_argument("--compare", default=None, metavar="PROBLEM",
+                        help="also solve this problem file and write compare.md/json (e.g. problems/gait_walk.yaml)")
     parser.add_argument("--hessian", default=None, help="override solver.hessian (exact | limited-memory)")
     parser.add_argument("--warm-start", dest="warm_start", default=None, choices=("clip", "standing"),
                         help="override warm_start.source")
@@ -40,9 +58,109 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from .problem import ProblemError, load_problem
-    from .runner import run_problem
 
     prob = load_problem(args.problem)
+    if args.compare:
+        from .compare import run_compare
+
+        return run_compare(args)
+    if getattr(prob, "method", "collocation") != "collocation":
+        return _run_shooting(prob, args)
+    return _run_collocation(prob, args)
+
+
+def shooting_changes(prob, args, where):
+    """the command line's overrides of a shooting problem (checked)"""
+    from .problem import ProblemError
+
+    changes = {}
+    if args.method is not None:
+        changes["method"] = args.method
+    if args.algorithm is not None:
+        changes["solver.algorithm"] = args.algorithm
+    if args.segments is not None:
+        changes["segments"] = args.segments
+        if args.segments > 1 and args.method is None:
+            changes["method"] = "multiple_shooting"
+    if args.max_seconds is not None:
+        changes["solver.max_seconds"] = args.max_seconds
+    for k in ("intervals", "hessian", "warm_start"):
+        if getattr(args, k) is not None:
+            raise ProblemError(f"{where}: --{k.replace('_', '-')} is an option of collocation problems, "
+                               f"not of method {prob.method}")
+    if not changes:
+        return prob
+    try:
+        return prob.replace(**changes).checked(f"{where} (from the command line)")
+    except TypeError as e:
+        raise ProblemError(f"{where}: {e}") from None
+
+
+def _run_shooting(prob, args) -> int:
+    from .shooting.runner import run_shooting
+    from .shooting.setup import make_setup
+
+    prob = shooting_changes(prob, args, args.problem)
+    log = (lambda m: print(m, file=sys.stderr, flush=True))
+    setup = make_setup(prob, log)  # bad input is found before the run directory exists
+    out = make_run_dir(args.out, "trajopt", args.overwrite)
+    bar = _Bar(prob.solver)
+    try:
+        result = run_shooting(prob, out, log=log, tick=bar.tick, setup=setup)
+    finally:
+        bar.close()
+    rep = result["report"]
+    s = rep["solve"]
+    r = rep["replay"]
+    print(f"{out}: {', '.join(rep['files'])}")
+    print(f"{prob.method} ({s['algorithm']}): {s['status']}, objective {s['objective']:.5g}, largest defect "
+          f"{s['max_defect']:.2e}, constraint violation {s['max_violation']:.2e}; {s['evaluations']} evaluations "
+          f"({s['backward_passes']} backward passes) in {s['seconds']:.1f} s")
+    if "posture_error_m" in r:
+        print(f"open-loop Warp replay: posture error {r['posture_error_m']:.4f} m (max {r['posture_error_max_m']:.4f}), "
+              f"root path error {r['root_path_error_m']:.4f} m (max {r['root_path_error_max_m']:.4f}); "
+              f"drift from the optimised states {r['drift_max_m']:.2e} m")
+    elif r.get("finite"):
+        print(f"open-loop Warp replay: centre of mass rise {r['com_rise_m']:.3f} m, travel {r['com_travel_m']:.3f} m; "
+              f"drift from the optimised states {r['drift_max_m']:.2e} m")
+    return 0 if s["max_violation"] <= prob.solver.defect_tol and r.get("finite") else 1
+
+
+class _Bar:
+    """a progress bar over the solver's wall-clock budget"""
+
+    def __init__(self, solver):
+        self.solver = solver
+        self.bar = None
+        self.t0 = None
+
+    def tick(self, n, f, viol):
+        import time as _t
+
+        from tqdm import tqdm
+
+        if self.bar is None:
+            self.t0 = _t.perf_counter()
+            self.bar = tqdm(total=int(self.solver.max_seconds), unit="s", desc="optimising", leave=False,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s {postfix}")
+        el = min(self.bar.total, _t.perf_counter() - self.t0)
+        self.bar.n = el
+        if n % 5 == 0:
+            self.bar.set_postfix_str(f"eval {n}, objective {f:.4g}, defect {viol:.1e}", refresh=False)
+        self.bar.refresh()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _run_collocation(prob, args) -> int:
+    from .problem import ProblemError
+    from .runner import run_problem
+
+    if args.algorithm is not None or args.segments is not None or args.max_seconds is not None:
+        raise ProblemError(f"{args.problem}: --algorithm, --segments and --max-seconds are options of shooting "
+                           "problems, not of collocation")
     changes = {}
     if args.intervals is not None:
         changes["mesh.intervals"] = args.intervals

@@ -275,6 +275,9 @@ class Replay:
 class GaitProblem:
     """A periodic walking problem: a half gait cycle, mirrored (module docstring)."""
 
+    method: str = "collocation"
+    """collocation (this schema); shooting and multiple_shooting problems through the Warp
+    simulator have their own (:mod:`diffwalk.trajopt.shooting.problem`)"""
     character: str = "walker"
     """built-in character name or character file"""
     speed: float = 1.2
@@ -294,6 +297,8 @@ class GaitProblem:
     """directory that relative paths are taken from (set by load_problem)"""
 
     def check(self, err):
+        if self.method != "collocation":
+            err("method", f"must be collocation for a gait problem, got {self.method!r}")
         if not (math.isfinite(self.speed) and self.speed >= 0):
             err("speed", f"must be a number >= 0, got {self.speed}")
         hp = self.half_period
@@ -366,7 +371,7 @@ def _from_dict(cls, data, where: str, path: str):
     if not isinstance(data, dict):
         raise ProblemError(f"{where}: {path or 'the file'} must be a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
-    internal = ("source", "base_dir") if cls is GaitProblem else ()
+    internal = ("source", "base_dir") if not path else ()
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in internal}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -386,7 +391,9 @@ def _from_dict(cls, data, where: str, path: str):
             except ValueError:
                 pass
         if not _type_ok(value, tp):
-            raise ProblemError(f"{where}: {key} must be {_type_name(tp)}, got {value!r}")
+            raise ProblemError(f"{where}: {key} must be {_type_name(tp)}, got {_brief(value)}")
+        if not _finite_numbers(value):
+            raise ProblemError(f"{where}: {key} has a number that is not finite or too large: {_brief(value)}")
         if tp is tuple:
             value = tuple(value)
         elif typing.get_origin(tp) is tuple:
@@ -395,6 +402,30 @@ def _from_dict(cls, data, where: str, path: str):
             value = float(value)
         kw[name] = value
     return cls(**kw)
+
+
+def _brief(value) -> str:
+    from ..textfiles import brief
+
+    return brief(value)
+
+
+def _finite_numbers(value, depth: int = 0) -> bool:
+    """every number in ``value`` (nested lists and mappings) converts to a finite float"""
+    if depth > 64:
+        return False
+    if isinstance(value, bool):
+        return True
+    if isinstance(value, (int, float)):
+        try:
+            return math.isfinite(float(value))
+        except OverflowError:
+            return False
+    if isinstance(value, (list, tuple)):
+        return all(_finite_numbers(v, depth + 1) for v in value)
+    if isinstance(value, dict):
+        return all(_finite_numbers(v, depth + 1) for v in value.values())
+    return True
 
 
 def _type_name(tp) -> str:
@@ -415,8 +446,11 @@ def problem_from_dict(data: dict, where: str = "<problem>", base_dir: str | os.P
     """a GaitProblem from a parsed mapping; ProblemError names ``where`` and the key"""
     prob = _from_dict(GaitProblem, data, where, "")
     prob = dataclasses.replace(prob, source=str(where), base_dir=str(base_dir))
-    if isinstance(prob.half_period, list):
-        prob = dataclasses.replace(prob, half_period=tuple(float(x) for x in prob.half_period))
+    hp = prob.half_period
+    if isinstance(hp, list):
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in hp):
+            raise ProblemError(f"{where}: half_period must be a number, [low, high] or 'clip', got {_brief(hp)}")
+        prob = dataclasses.replace(prob, half_period=tuple(float(x) for x in hp))
 
     def err(key, msg):
         raise ProblemError(f"{where}: {key} {msg}")
@@ -425,21 +459,34 @@ def problem_from_dict(data: dict, where: str = "<problem>", base_dir: str | os.P
     return prob
 
 
-def load_problem(path: str | os.PathLike) -> GaitProblem:
-    """read and check a problem file (module docstring)"""
+METHODS_ALL = ("collocation", "shooting", "multiple_shooting")
+
+
+def load_problem(path: str | os.PathLike):
+    """read and check a trajectory-optimization problem file: its ``method`` picks the schema
+    (collocation, the default: :class:`GaitProblem`; shooting | multiple_shooting:
+    :class:`diffwalk.trajopt.shooting.problem.ShootingProblem`)"""
+    from ..textfiles import ParseFailure, decode, load_yaml
+
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ProblemError(f"{path}: no such problem file") from None
     except OSError as e:
         raise ProblemError(f"{path}: cannot read: {e.strerror}") from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise ProblemError(f"{path}:{line} not valid YAML: {getattr(e, 'problem', e)}") from None
+        data = load_yaml(decode(raw))
+    except ParseFailure as e:
+        line = f" line {e.line}" if e.line else ""
+        raise ProblemError(f"{path}:{line} not valid YAML: {e.reason}") from None
     if data is None:
         data = {}
+    method = data.get("method", "collocation") if isinstance(data, dict) else "collocation"
+    if method not in METHODS_ALL:
+        raise ProblemError(f"{path}: method must be one of {', '.join(METHODS_ALL)}, got {method!r}")
+    if method != "collocation":
+        from .shooting.problem import shooting_problem_from_dict
+
+        return shooting_problem_from_dict(data, str(path), path.parent)
     return problem_from_dict(data, str(path), path.parent)
