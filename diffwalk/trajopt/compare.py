@@ -53,7 +53,7 @@ def tracking_vs_playback(art, q: np.ndarray, playback) -> dict:
 
 
 def run_compare(args) -> int:
-    from .cli import _run_collocation, _run_shooting, shooting_changes  # noqa: F401
+    from .cli import shooting_changes
     from .problem import load_problem
     from .shooting.runner import run_shooting
     from .shooting.setup import make_setup

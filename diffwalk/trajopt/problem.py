@@ -325,16 +325,22 @@ class GaitProblem:
 
     def replace(self, **changes) -> "GaitProblem":
         """a copy with fields replaced; nested ones by 'mesh.intervals'-style keys"""
-        top, nested = {}, {}
-        for k, v in changes.items():
-            if "." in k:
-                a, b = k.split(".", 1)
-                nested.setdefault(a, {})[b] = v
-            else:
-                top[k] = v
-        for a, kv in nested.items():
-            top[a] = dataclasses.replace(getattr(self, a), **kv)
-        return dataclasses.replace(self, **top)
+        return replace_nested(self, changes)
+
+
+def replace_nested(obj, changes: dict):
+    """a copy of the frozen dataclass ``obj`` with fields replaced; nested ones by
+    'section.key'-style keys (both problem schemas)"""
+    top, nested = {}, {}
+    for k, v in changes.items():
+        if "." in k:
+            a, b = k.split(".", 1)
+            nested.setdefault(a, {})[b] = v
+        else:
+            top[k] = v
+    for a, kv in nested.items():
+        top[a] = dataclasses.replace(getattr(obj, a), **kv)
+    return dataclasses.replace(obj, **top)
 
 
 # ------------------------------------------------------------------------------------ loading

@@ -7,9 +7,19 @@ import numpy as np
 from ..outputs import _figure, _save
 
 
-def plot_convergence(history, path):
+def _finish(fig, axes, path, grid=True):
+    """grid on every axis, tight layout, written atomically, closed"""
     import matplotlib.pyplot as plt
 
+    for a in np.atleast_1d(axes) if grid else ():
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+    return path
+
+
+def plot_convergence(history, path):
     fig, ax = _figure(1, 2, figsize=(10, 3.6))
     if history:
         h = np.array(history, dtype=float)
@@ -18,17 +28,10 @@ def plot_convergence(history, path):
         ax[1].semilogy(h[:, 0], np.maximum(h[:, 3], 1e-16), lw=1)
     ax[0].set(xlabel="evaluation (forward + backward pass)", ylabel="objective", title="objective")
     ax[1].set(xlabel="evaluation", ylabel="largest defect / violation", title="constraint violation")
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path)
 
 
 def plot_tracking(tr, rp, rm, path):
-    import matplotlib.pyplot as plt
-
     N = tr.N
     t = np.arange(N + 1) * tr.dt
     q = rp["q"][:N + 1]
@@ -47,17 +50,10 @@ def plot_tracking(tr, rp, rm, path):
     ax[2].plot(t, q[:, 2], label="replay")
     ax[2].set(xlabel="time [s]", ylabel="root height [m]", title="root height")
     ax[2].legend(fontsize=8)
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path)
 
 
 def plot_com(tr, rp, path):
-    import matplotlib.pyplot as plt
-
     from ...character.articulation import forward_kinematics
 
     art = tr.art
@@ -75,19 +71,12 @@ def plot_com(tr, rp, path):
     ax[1].plot(com[:, 0], com[:, 2])
     ax[1].set(xlabel="x [m]", ylabel="z [m]", title="centre of mass path (side view)")
     ax[1].axis("equal")
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path)
 
 
 def plot_torques(tr, rp, path):
     """drive torque per hinge over the horizon as the drive law gives it at each step's start
     state (or the torques), relative to the joint's limit"""
-    import matplotlib.pyplot as plt
-
     art = tr.art
     N = tr.N
     ctl = rp["controls"]
@@ -101,7 +90,6 @@ def plot_torques(tr, rp, path):
         kd = np.asarray(art.dof_drive_damping, dtype=float)[drv]
         s = ctl["strength"][:, np.asarray(art.dof_joint)[drv]]
         tau = np.clip(kp * (ctl["target"][:, drv] - q[:, 1 + drv]) - kd * qd[:, drv], -lim * s, lim * s)
-    t = np.arange(N) * tr.dt
     fig, ax = _figure(1, 1, figsize=(10, 4.2))
     im = ax.imshow((tau / lim).T, aspect="auto", cmap="RdBu_r", vmin=-1, vmax=1,
                    extent=[0, N * tr.dt, len(drv) - 0.5, -0.5])
@@ -109,8 +97,4 @@ def plot_torques(tr, rp, path):
     ax.set_yticklabels([art.dof_names[d] for d in drv], fontsize=6)
     ax.set(xlabel="time [s]", title="hinge torque / joint limit (drive law at each step's start, clipped)")
     fig.colorbar(im, ax=ax)
-    del t
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, grid=False)

@@ -24,7 +24,7 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..problem import ProblemError, _from_dict
+from ..problem import ProblemError, _from_dict, replace_nested
 
 ALGORITHMS = ("alm", "lbfgs", "mma", "slsqp", "auglag", "adam")
 CONTROL_KINDS = ("targets", "targets_strength", "torque")
@@ -297,16 +297,7 @@ class ShootingProblem:
 
     def replace(self, **changes) -> "ShootingProblem":
         """a copy with fields replaced; nested ones by 'solver.algorithm'-style keys"""
-        top, nested = {}, {}
-        for k, v in changes.items():
-            if "." in k:
-                a, b = k.split(".", 1)
-                nested.setdefault(a, {})[b] = v
-            else:
-                top[k] = v
-        for a, kv in nested.items():
-            top[a] = dataclasses.replace(getattr(self, a), **kv)
-        return dataclasses.replace(self, **top)
+        return replace_nested(self, changes)
 
     def checked(self, where: str = "<problem>") -> "ShootingProblem":
         def err(key, msg):

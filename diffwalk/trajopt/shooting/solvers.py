@@ -216,7 +216,6 @@ def window_guess(tr, trk, z0):
             break
     r = tr.evaluate(z)
     trk.n += evals  # the windows' evaluations count in the budget and the report
-    trk.backward_extra = getattr(trk, "backward_extra", 0) + evals
     rep = {"evaluations": evals, "seconds": round(time.perf_counter() - t0, 3), "objective": r["f"],
            "max_violation": violation(r)}
     trk.log(f"  sliding-window guess: objective {r['f']:.5g}, largest defect {violation(r):.2e}, {evals} evaluations, "
@@ -320,33 +319,23 @@ def _nlopt_constrained(tr, trk, x0, algo):
 
     opt.set_min_objective(f)
     tol = s.defect_tol
-    if tr.n_eq:
-        if algo == "mma":  # MMA takes inequalities only: |d| <= tol
-            def c_abs(result, x, grad):
-                eq, J, _, _ = jac(x)
-                result[:tr.n_eq] = eq - tol
-                result[tr.n_eq:] = -eq - tol
-                if grad.size:
-                    grad[:tr.n_eq] = J
-                    grad[tr.n_eq:] = -J
-
-            opt.add_inequality_mconstraint(c_abs, np.zeros(2 * tr.n_eq))
-        else:
-            def c_eq(result, x, grad):
-                eq, J, _, _ = jac(x)
-                result[:] = eq
-                if grad.size:
-                    grad[:] = J
-
-            opt.add_equality_mconstraint(c_eq, np.full(tr.n_eq, tol))
-    if tr.n_in:
-        def c_in(result, x, grad):
-            _, _, g, J = jac(x)
-            result[:] = g
+    def rows(part):
+        """an nlopt mconstraint of the Jacobian's rows: eq, -eq (|d| <= tol as MMA needs) or ineq"""
+        def c(result, x, grad):
+            eq, J, g, Jg = jac(x)
+            v, D = {"eq": (eq, J), "-eq": (-eq, -J), "ineq": (g, Jg)}[part]
+            result[:] = v - (tol if algo == "mma" and part != "ineq" else 0.0)
             if grad.size:
-                grad[:] = J
+                grad[:] = D
+        return c
 
-        opt.add_inequality_mconstraint(c_in, np.full(tr.n_in, tol))
+    if tr.n_eq and algo == "mma":  # MMA takes inequalities only
+        opt.add_inequality_mconstraint(rows("eq"), np.zeros(tr.n_eq))
+        opt.add_inequality_mconstraint(rows("-eq"), np.zeros(tr.n_eq))
+    elif tr.n_eq:
+        opt.add_equality_mconstraint(rows("eq"), np.full(tr.n_eq, tol))
+    if tr.n_in:
+        opt.add_inequality_mconstraint(rows("ineq"), np.full(tr.n_in, tol))
     opt.set_maxeval(s.max_iter)
     opt.set_ftol_rel(s.tol)
     if trk.left() > 0:

@@ -43,7 +43,6 @@ class Transcription:
     """see the module docstring; ``setup`` is a :class:`diffwalk.trajopt.shooting.setup.Setup`"""
 
     def __init__(self, prob, setup):
-        from ...character import Articulation  # noqa: F401 (type)
         from ...rewards import Skeleton
         from ...sim.kinematics_op import WarpKinematics
         from ...sim.torch_bridge import TorchSim
@@ -56,7 +55,10 @@ class Transcription:
         self.tsim = TorchSim(self.model, substeps=prob.substeps, dt=self.dt)
         self.kin = WarpKinematics(art, dtype=torch.float64)
         self.skeleton = Skeleton.from_articulation(art)
-        self.terms = parse_objective(prob.objective, lambda k, m: (_ for _ in ()).throw(ValueError(f"{k} {m}")))
+        def bad(key, msg):  # the problem was checked on loading: only a hand-made one gets here
+            raise ValueError(f"objective.{key} {msg}")
+
+        self.terms = parse_objective(prob.objective, bad)
         self.N = N = setup.steps
         hold = self.hold = prob.controls.hold
         self.K = K = int(math.ceil(N / hold))
