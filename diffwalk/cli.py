@@ -9,6 +9,8 @@ Usage:
   diffwalk character NAME_OR_FILE [--mjcf OUT.xml]      summary of a character, MJCF export
   diffwalk imitate CLIP [--character walker] [--out DIR] train a controller that performs the clip
   diffwalk evaluate RUN [--quick]                       pushes, noise, a changed world, MuJoCo
+  diffwalk train PROBLEM.yaml [--out DIR] [--quick]     learn a steering (or imitation) problem file
+  diffwalk play RUN --commands SCHEDULE.yaml            steer a trained controller through a schedule
   diffwalk trajopt PROBLEM.yaml [--out DIR]             trajectory optimisation: collocation (CasADi) or shooting through Warp (nlopt)
 
 Run `diffwalk COMMAND --help` for a command's options. Bad input exits with status 2 and a
@@ -31,6 +33,8 @@ COMMANDS = {
     "character": ("diffwalk.character.cli", "summarise a character, export MJCF"),
     "imitate": ("diffwalk.learn.imitate", "train a controller that performs a motion clip in physics"),
     "evaluate": ("diffwalk.evaluation.cli", "test a trained controller: pushes, noise, changed worlds, MuJoCo"),
+    "train": ("diffwalk.tasks.cli_train", "learn the controller of a problem file: steering (live commands) or imitation"),
+    "play": ("diffwalk.tasks.cli_play", "run a trained steering controller through a command schedule"),
     "trajopt": ("diffwalk.trajopt.cli", "trajectory optimisation: direct collocation (CasADi, IPOPT) or (multiple) shooting through the Warp simulator (nlopt, Adam)"),
 }
 

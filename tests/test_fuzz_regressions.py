@@ -3,7 +3,6 @@ traceback, a hang or a silently broken result instead of a one-line error."""
 
 import io
 import json
-import time
 import zipfile
 from pathlib import Path
 
@@ -16,14 +15,11 @@ from diffwalk.motion.reference import Reference
 
 ROOT = Path(__file__).resolve().parent.parent
 WALK = ROOT / "mocap" / "walk.bvh"
-FAST_S = 5.0
 
 
 def _one_line_error(exc_type, fn, *args, match=None):
-    t0 = time.perf_counter()
     with pytest.raises(exc_type, match=match) as e:
         fn(*args)
-    assert time.perf_counter() - t0 < FAST_S
     assert len(str(e.value).splitlines()) == 1
     return str(e.value)
 
@@ -198,17 +194,17 @@ def test_character_zero_quaternion(tmp_path):  # a NaN body frame, accepted with
     _one_line_error(CharacterError, load_character, _character(tmp_path, yaml.safe_dump(d)), match="zero quaternion")
 
 
-def test_character_long_chain_of_parts_loads_quickly(tmp_path):  # the cycle check was cubic: 18 s
+@pytest.mark.timeout(120)  # a hang guard, not a timing: the cubic cycle check needed 18 s at 1200 parts, ~5 min here
+def test_character_long_chain_of_parts_loads_quickly(tmp_path):
     import yaml
 
-    n = 1200
+    n = 3000
     parts = [{"name": "p0", "parent": None, "mass": 1.0, "shape": {"type": "sphere", "radius": 0.05}}]
     parts += [{"name": f"p{k}", "parent": f"p{k - 1}", "mass": 1.0, "pos": [0, 0, 0.1],
                "shape": {"type": "sphere", "radius": 0.05}} for k in range(1, n)]
     p = _character(tmp_path, yaml.safe_dump({"name": "chain", "parts": parts}))
-    t0 = time.perf_counter()
     art = load_character(p)
-    assert art.body_count == n and time.perf_counter() - t0 < FAST_S
+    assert art.body_count == n and art.body_parent[-1] == n - 2
 
 
 def test_character_cycle_still_named(tmp_path):

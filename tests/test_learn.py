@@ -22,7 +22,8 @@ TINY = ["--set", "gradient.worlds=4", "--set", "gradient.horizon=2", "--set", "g
         "--set", "gradient.eval_seconds=0.5", "--set", "gradient.checkpoint_every=2", "--set", "eval.seconds=1",
         "--set", "policy.hidden=[32]", "--set", "eval.starts=2", "--no-progress", "--no-robustness"]
 OUTPUTS = ("config.yaml", "config.json", "reference.npz", "policy.pt", "policy_last.pt", "checkpoint.pt",
-           "metrics.json", "motion.bvh", "learning_curve.png", "per_joint_error.png", "preview.png", "history.csv")
+           "metrics.json", "motion.bvh", "learning_curve.png", "per_joint_error.png", "preview.png", "history.csv",
+           "motion.glb", "preview.mp4", "motion_source.bvh")
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import warnings
 import xml.etree.ElementTree as ET
 import xml.parsers.expat
@@ -219,14 +218,9 @@ def _export_geom(art: Articulation, g: int, body: ET.Element) -> None:
 
 def _write_atomic(path: Path, text: str) -> None:
     """write to a temporary file beside ``path`` and rename it, so no half file is left"""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    from ..rundir import atomic_write_text
+
+    atomic_write_text(path, text)
 
 
 # --------------------------------------------------------------------------------------

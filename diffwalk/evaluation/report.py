@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
-from ..rundir import jsonable, write_json
+from ..rundir import atomic_savefig, atomic_write_text, jsonable, write_json
 
 
 def _f(x, fmt="{:.3f}") -> str:
@@ -122,10 +121,8 @@ def plot(ev: dict, art, path: Path) -> None:
     fig.suptitle(f"{ev.get('character')} ({ev.get('strength')}) imitating {Path(str(ev.get('clip'))).name}",
                  fontsize=10)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    atomic_savefig(fig, path, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def write_evaluation(out: Path, ev: dict, art) -> None:
@@ -134,7 +131,5 @@ def write_evaluation(out: Path, ev: dict, art) -> None:
     if dataclasses.is_dataclass(ev.get("config")):
         ev["config"] = dataclasses.asdict(ev["config"])
     write_json(out / "evaluation.json", jsonable(ev))
-    tmp = out / ".evaluation.md.tmp"
-    tmp.write_text(markdown(ev) + "\n")
-    os.replace(tmp, out / "evaluation.md")
+    atomic_write_text(out / "evaluation.md", markdown(ev) + "\n")
     plot(ev, art, out / "evaluation.png")

@@ -323,11 +323,23 @@ class EvalConfig(ConfigBase):
     robustness: bool = True
     """run the robustness tests (``diffwalk evaluate``) at the end of the run"""
     preview_frames: int = 6
+    video: str = "mp4"
+    """the video of the test's first start beside the reference: ``mp4`` (preview.mp4), ``gif``
+    (preview.gif) or ``none``"""
+    video_camera: str = "follow"
+    """``follow`` (the view moves with the character) or ``fixed`` (one view over the whole path)"""
+    video_seconds: float = 10.0
+    """the video's length [s] (at most the test's)"""
 
     def __post_init__(self):
         n = type(self).__name__
         _positive(n, "seconds", self.seconds)
         _positive(n, "preview_frames", self.preview_frames, integer=True)
+        if self.video not in ("mp4", "gif", "none"):
+            raise ConfigError(f"{n}.video: expected mp4, gif or none, got {self.video!r}")
+        if self.video_camera not in ("follow", "fixed"):
+            raise ConfigError(f"{n}.video_camera: expected follow or fixed, got {self.video_camera!r}")
+        _positive(n, "video_seconds", self.video_seconds)
         _positive(n, "starts", self.starts, integer=True)
         _positive(n, "validation_noise", self.validation_noise, allow_zero=True)
         _positive(n, "validation_push_n_per_kg", self.validation_push_n_per_kg, allow_zero=True)
@@ -480,7 +492,7 @@ def save_config(cfg: ImitateConfig, out_dir: str | os.PathLike) -> None:
     """config.yaml and config.json (atomically)"""
     d = cfg.to_dict()
     out = Path(out_dir)
+    from ..rundir import atomic_write_text
+
     for name, text in (("config.yaml", yaml.safe_dump(d, sort_keys=False)), ("config.json", json.dumps(d, indent=1))):
-        tmp = out / f".{name}.tmp"
-        tmp.write_text(text)
-        os.replace(tmp, out / name)
+        atomic_write_text(out / name, text)

@@ -39,10 +39,29 @@ refused unless ``--overwrite`` or ``--resume``):
   headline ``test/...`` keys; ``evaluation.json``, ``evaluation.md``, ``evaluation.png``: the
   robustness tests (also written by ``diffwalk evaluate RUN``)
 - ``motion.bvh``: the simulated motion from the clip's start on the character's skeleton
+- ``motion.glb``: the character's shapes performing the simulated motion beside the reference,
+  animated glTF 2.0 (:mod:`diffwalk.render.glb`; Blender, three.js, any glTF viewer)
+- ``preview.mp4`` (``--video gif``: ``preview.gif``; ``--video none``: neither): the first
+  ``eval.video_seconds`` of the test beside the reference, ``--camera follow|fixed``
+  (:mod:`diffwalk.render.video`)
+- ``motion_source.bvh`` (BVH clips): the simulated motion carried back onto the clip's own
+  skeleton, hierarchy and channels as in the clip (:mod:`diffwalk.motion.source_pass`);
+  metrics.json's ``outputs.motion_source``: foot skate and ground penetration of the input
+  clip and of this file on that skeleton; ``outputs``: each file's writing time
+  (``wall_seconds``; ``glb_video_wall_seconds`` beside ``time/run_wall_seconds``)
 - ``learning_curve.png`` (both methods in one plot with ``--method both``),
   ``per_joint_error.png``, ``preview.png`` (the character beside the reference in grey),
   ``history.csv``
 - ``tensorboard/``: TensorBoard events (``tensorboard --logdir RUN/tensorboard``)
+
+Every file is written atomically (:mod:`diffwalk.rundir`): a run killed at any moment leaves
+complete files (and hidden ``.<name>.tmp-<pid>-<n>`` files, removed by ``--resume``).
+``--resume`` continues it from ``checkpoint.pt`` (training state, the best policy so far, the
+validations' seeds); a run killed before its first checkpoint starts again with the
+configuration it saved (or the command line's, killed before it saved one). The resumed run's
+policies and metrics equal an uninterrupted run's but for the wall-clock fields (as long as
+training ends by its step budget, not by ``--minutes``); its TensorBoard log gets a new event
+file whose first record purges the steps logged after the checkpoint.
 """
 
 from __future__ import annotations
@@ -51,7 +70,6 @@ import copy
 import csv
 import dataclasses
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -60,7 +78,7 @@ import numpy as np
 import torch
 
 from ..errors import UsageError
-from ..rundir import jsonable, load_weights, make_run_dir, write_json
+from ..rundir import atomic_open, atomic_torch_save, jsonable, load_weights, make_run_dir, resume_run_dir, write_json
 from .config import ConfigError, ImitateConfig, quick_config, save_config
 
 ENV_STEP = "one policy decision of one world (frame_skip physics steps of the control rate)"
@@ -90,6 +108,12 @@ def add_arguments(parser) -> None:
                         help="override a configuration value, e.g. --set gradient.lr=3e-4 (repeatable)")
     parser.add_argument("--no-robustness", action="store_true", help="skip the robustness tests at the end")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--video", choices=("mp4", "gif", "none"), default=None,
+                        help="the video of the simulated character beside the reference: preview.mp4 (default), "
+                             "preview.gif, or none (eval.video)")
+    parser.add_argument("--camera", choices=("follow", "fixed"), default=None,
+                        help="the video's camera: follow the character (default) or fixed over the whole path, "
+                             "so that the travel shows (eval.video_camera)")
 
 
 # ------------------------------------------------------------------------------------------
@@ -102,7 +126,9 @@ def _parse_value(v: str):
 
 
 def resolve_config(args) -> ImitateConfig:
-    cfg = ImitateConfig.load(args.config) if args.config else ImitateConfig()
+    cfg = getattr(args, "base_config", None)  # diffwalk train: an imitation problem file's configuration
+    if cfg is None:
+        cfg = ImitateConfig.load(args.config) if args.config else ImitateConfig()
     ch = {"clip": str(args.clip)}
     for key in ("character", "strength", "method", "seed"):
         if getattr(args, key, None) is not None:
@@ -119,6 +145,10 @@ def resolve_config(args) -> ImitateConfig:
         over["ppo.max_minutes"] = args.minutes
     if getattr(args, "no_robustness", False):
         over["eval.robustness"] = False
+    if getattr(args, "video", None) is not None:
+        over["eval.video"] = args.video
+    if getattr(args, "camera", None) is not None:
+        over["eval.video_camera"] = args.camera
     for kv in args.set:
         if "=" not in kv:
             raise UsageError(f"--set {kv!r}: expected KEY=VALUE")
@@ -128,9 +158,7 @@ def resolve_config(args) -> ImitateConfig:
 
 
 def _atomic_torch_save(obj, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    atomic_torch_save(obj, path)
 
 
 def finite_weights(sd) -> bool:
@@ -157,7 +185,8 @@ class _Writer:
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
-        self.tb = SummaryWriter(log_dir=str(out / "tensorboard" / method))
+        # the first event purges the steps logged after ``initial`` (by a killed run resumed from there)
+        self.tb = SummaryWriter(log_dir=str(out / "tensorboard" / method), purge_step=initial + 1)
         self.method = method
         self.total = total
         self.bar = tqdm(total=total, initial=min(initial, total), unit="step", unit_scale=True, desc=method,
@@ -192,14 +221,12 @@ class _Writer:
 
 def _write_history(out: Path, histories: dict[str, list[dict]]) -> None:
     keys = sorted({k for h in histories.values() for m in h for k in m})
-    tmp = out / ".history.csv.tmp"
-    with open(tmp, "w", newline="") as f:
+    with atomic_open(out / "history.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method"] + keys)
         for method, h in histories.items():
             for m in h:
                 w.writerow([method] + [m.get(k, "") for k in keys])
-    os.replace(tmp, out / "history.csv")
 
 
 def _eval_schedule(it: int, every: int) -> bool:
@@ -212,13 +239,17 @@ def _eval_schedule(it: int, every: int) -> bool:
 
 
 def _resume_config(args) -> tuple[ImitateConfig, Path]:
-    if args.out is None:
-        raise UsageError("--resume needs --out (the run directory to continue)")
-    out = Path(args.out)
+    """the configuration and directory of ``--resume``; a run killed before its first checkpoint
+    starts again (with the configuration it saved, or the command line's when it was killed
+    before even that)"""
+    out = resume_run_dir(args.out)
     if not (out / "config.json").is_file():
-        raise UsageError(f"{out}: no config.json: not a diffwalk imitate run directory")
-    if not ((out / "checkpoint.pt").is_file() or (out / "ppo_checkpoint.pt").is_file()):
-        raise UsageError(f"{out}: no checkpoint.pt or ppo_checkpoint.pt to resume from")
+        if any(p.name not in ("reference.npz", "tensorboard") for p in out.iterdir()):
+            raise UsageError(f"{out}: no config.json: not a diffwalk imitate run directory")
+        try:
+            return resolve_config(args), out  # killed before it saved its configuration
+        except ConfigError as e:
+            raise UsageError(str(e)) from None
     import json
 
     try:
@@ -267,14 +298,17 @@ def run(args) -> int:
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2**32))
     if args.resume and (out / "reference.npz").is_file():
-        ref, retargeter = Reference.load(out / "reference.npz"), "reference.npz of the run"
+        ref = Reference.load(out / "reference.npz")
+        retargeter = ref.info.get("retargeter", "reference.npz of the run")
     else:
         t0 = time.perf_counter()
         ref, retargeter = load_reference(cfg.clip, art)  # bad clips fail before a run directory exists
+        ref = dataclasses.replace(ref, info={**ref.info, "retargeter": retargeter})  # for --resume
         print(f"converted {cfg.clip} to {art.name} ({retargeter}) in {time.perf_counter() - t0:.1f} s "
               f"({ref.frame_count} frames at {ref.fps:g} fps); drives: {art.strength}", file=sys.stderr)
     if out is None:
         out = make_run_dir(args.out, "imitate", args.overwrite)
+    if not (out / "reference.npz").is_file():
         ref.save(out / "reference.npz")
     save_config(cfg, out)
     pb = make_playback(ref, art, hz=cfg.env.physics_hz)
@@ -320,6 +354,7 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     if ckpt is not None and "gradient" in ckpt:
         resume = ckpt["gradient"]["train"]
         best = {"metrics": ckpt["gradient"]["best_metrics"], "policy": ckpt["gradient"]["best_policy"]}
+        validate.calls = int(ckpt["gradient"].get("validator_calls", 0))  # the seeds of the next validations
         if ckpt["gradient"].get("done") and resume["env_steps"] >= g.max_env_steps:
             print("gradient: already finished in the checkpoint", file=sys.stderr)
     writer = _Writer(out, "gradient", g.max_env_steps, progress, initial=0 if resume is None else resume["env_steps"])
@@ -341,7 +376,7 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
                   "the last finite one", file=sys.stderr)
             return
         blob = {"gradient": {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
-                             "done": False}}
+                             "done": False, "validator_calls": validate.calls}}
         if ckpt_prev := _existing_ckpt(out):
             blob = {**ckpt_prev, **blob}
         _atomic_torch_save(blob, out / "checkpoint.pt")
@@ -365,13 +400,14 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     last_sd = state["ema_policy"] if state.get("ema_policy") is not None else policy.state_dict()
     last_policy = MLPPolicy(env.observation_size, env.action_size, cfg.policy)
     last_policy.load_state_dict(last_sd)
+    calls = validate.calls  # a resumed finished run validates the last policy with the same seed again
     m_last = validate(last_policy)
     if finite_weights(last_sd) and (better(m_last, best["metrics"]) or not finite_weights(best["policy"])):
         best["metrics"], best["policy"] = dict(m_last), copy.deepcopy(last_sd)
     if finite_weights(state["policy"]) and finite_weights(best["policy"]):
         blob = _existing_ckpt(out) or {}
         blob["gradient"] = {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
-                            "done": True}
+                            "done": True, "validator_calls": calls}
         _atomic_torch_save(blob, out / "checkpoint.pt")
     save_finite_policy(last_sd, out / "policy_last.pt", "the last policy")
     if not save_finite_policy(best["policy"], out / "policy.pt", "the best policy"):
@@ -550,6 +586,10 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
     learning_curves(histories, out / "learning_curve.png",
                     title=f"{art.name} imitating {Path(cfg.clip).name}: validation (16 starts, action noise "
                           f"{cfg.eval.validation_noise:g}) during training")
+    from ..render.outputs import write_run_outputs
+
+    summary["outputs"] = write_run_outputs(cfg.eval, art, pb, ref, cfg.clip, out, t, cfg.env.physics_hz,
+                                           title=f"{art.name} imitating {Path(cfg.clip).name} ({primary})")
     _write_history(out, histories)
     summary["time/run_wall_seconds"] = time.perf_counter() - t_run
     write_json(out / "metrics.json", jsonable(summary))

@@ -3,7 +3,6 @@ in one figure when both ran), per-joint error over the clip, and the preview pic
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +16,11 @@ LEVELS = ((0.15, "0.15 m (DiffMimic: high quality)"), (0.03, "0.03 m"))
 def _save(fig, path) -> Path:
     import matplotlib.pyplot as plt
 
+    from ..rundir import atomic_savefig
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    atomic_savefig(fig, path, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 

@@ -226,9 +226,9 @@ def save_ppo_checkpoint(out: dict, path: str | os.PathLike) -> None:
              "optimizer": model.policy.optimizer.state_dict(), "num_timesteps": int(model.num_timesteps),
              "obs_rms": _rms(norm.obs_rms), "ret_rms": _rms(norm.ret_rms),
              "history": out["history"], "env_steps": int(out["env_steps"]), "wall_seconds": float(out["wall_seconds"])}
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    from ..rundir import atomic_torch_save
+
+    atomic_torch_save(state, path)
 
 
 def _restore_ppo(model: PPO, norm: VecNormalize, path: Path) -> tuple[list[dict], int, float]:

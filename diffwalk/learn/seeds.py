@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UsageError
-from ..rundir import jsonable, write_json
+from ..rundir import atomic_write_text, jsonable, write_json
 
 HEADLINE = (
     # key, label, worst is the larger (True) or the smaller (False)
@@ -51,11 +51,12 @@ def _robust_rows(m: dict) -> dict:
     return out
 
 
-def summarise_seeds(runs: dict[int, dict]) -> dict:
-    """per seed and mean / worst over the seeds"""
+def summarise_seeds(runs: dict[int, dict], headline=HEADLINE) -> dict:
+    """per seed and mean / worst over the seeds of the ``headline`` keys (and the robustness
+    tests where the runs have them)"""
     seeds = sorted(runs)
     rows = {}
-    for key, _label, larger_worse in HEADLINE:
+    for key, _label, larger_worse in headline:
         vals = [runs[s].get(key) for s in seeds]
         vals = [v for v in vals if v is not None]
         if not vals:
@@ -77,11 +78,11 @@ def summarise_seeds(runs: dict[int, dict]) -> dict:
     return {"seeds": seeds, "rows": rows}
 
 
-def markdown(summary: dict, title: str) -> str:
+def markdown(summary: dict, title: str, headline=HEADLINE) -> str:
     seeds = summary["seeds"]
     lines = [f"# {title}", "", "| | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | worst |",
              "|---|" + "---|" * (len(seeds) + 2)]
-    labels = {k: lab for k, lab, _ in HEADLINE}
+    labels = {k: lab for k, lab, _ in headline}
     for key, r in summary["rows"].items():
         vals = ["-" if r["per_seed"].get(s) is None else f"{r['per_seed'][s]:.4g}" if not isinstance(
             r["per_seed"][s], bool) else str(r["per_seed"][s]) for s in seeds]
@@ -93,8 +94,9 @@ def markdown(summary: dict, title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_seeds(args, run_one) -> int:
-    """train every seed of ``args.seeds`` into ``args.out/seed-<s>`` with ``run_one(args)``"""
+def run_seeds(args, run_one, headline=HEADLINE, title=None) -> int:
+    """train every seed of ``args.seeds`` into ``args.out/seed-<s>`` with ``run_one(args)``;
+    ``title(first_metrics, n) -> str`` names the table (default: an imitation's)"""
     if args.out is None:
         raise UsageError("--seeds needs --out (the directory of the seeds' runs)")
     if args.seed is not None:
@@ -120,14 +122,15 @@ def run_seeds(args, run_one) -> int:
                 return rc
         runs[s] = json.loads((Path(sub.out) / "metrics.json").read_text())
     first = runs[args.seeds[0]]
-    title = (f"{first['character']} ({first['strength']} strength) imitating {first['clip']}: "
-             f"{len(runs)} training seeds")
-    summary = summarise_seeds(runs)
-    summary["title"] = title
+    if title is None:
+        name = (f"{first['character']} ({first['strength']} strength) imitating {first['clip']}: "
+                f"{len(runs)} training seeds")
+    else:
+        name = title(first, len(runs))
+    summary = summarise_seeds(runs, headline)
+    summary["title"] = name
     write_json(out / "seeds.json", jsonable(summary))
-    text = markdown(summary, title)
-    tmp = out / ".seeds.md.tmp"
-    tmp.write_text(text)
-    tmp.replace(out / "seeds.md")
+    text = markdown(summary, name, headline)
+    atomic_write_text(out / "seeds.md", text)
     print(text)
     return 0

@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 import warnings
 from collections import deque
 from dataclasses import dataclass, field
@@ -370,18 +369,9 @@ def read_bvh(path: str | os.PathLike, *, units: str | float = "auto", up: str = 
 
 def _write_atomically(path: Path, text: str) -> None:
     """Write ``text`` to a temporary file beside ``path`` and rename it over ``path``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from ..rundir import atomic_write_text
+
+    atomic_write_text(path, text, newline="\n")
 
 
 def write_bvh(clip: Clip, path: str | os.PathLike, *, units: str | float = "cm",

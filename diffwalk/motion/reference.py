@@ -107,14 +107,14 @@ class Reference:
 
     def save(self, path: str | os.PathLike) -> Path:
         """write atomically to ``path`` (.npz)"""
+        from ..rundir import atomic_npz
+
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez_compressed(
-            tmp, format_version=np.array(FORMAT_VERSION), character=np.array(self.character), q=self.q, qd=self.qd,
+        atomic_npz(
+            path, format_version=np.array(FORMAT_VERSION), character=np.array(self.character), q=self.q, qd=self.qd,
             body_pos=self.body_pos, contacts=self.contacts, contact_bodies=np.array(self.contact_bodies, dtype=str),
             fps=np.array(self.fps), phase=self.phase, loop=np.array(self.loop), source=np.array(self.source),
             info=np.array(json.dumps(self.info)))
-        os.replace(tmp, path)
         return path
 
     @classmethod

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..character import Articulation, forward_kinematics
+from ..rundir import atomic_savefig
 from ..character.articulation import GEOM_BOX, GEOM_CAPSULE, GEOM_SPHERE, quat_to_matrix
 
 
@@ -83,8 +84,6 @@ def render_frames(art: Articulation, qs: np.ndarray, path: str | os.PathLike, *,
         fig.legend(handles, list(labels), loc="lower center", ncol=2, fontsize=9, frameon=False)
     fig.tight_layout(rect=(0, 0.06 if reference is not None else 0, 1, 1))
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=80)
+    atomic_savefig(fig, path, dpi=80)
     plt.close(fig)
-    os.replace(tmp, path)
     return path

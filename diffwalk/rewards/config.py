@@ -58,7 +58,13 @@ class ConfigBase:
                 if hint is float:
                     v = float(v)
             kwargs[k] = v
-        return cls(**kwargs)  # type: ignore[call-arg]
+        try:
+            return cls(**kwargs)  # type: ignore[call-arg]
+        except ConfigError as e:  # a check of the section itself: name it by its place
+            msg, name = str(e), cls.__name__
+            if where != name and msg.startswith(name):
+                raise ConfigError(where + msg[len(name):]) from None
+            raise
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)  # type: ignore[arg-type]

@@ -24,20 +24,42 @@ clip or the standing pose), solves the collocation problem with IPOPT
 
 Bad input (a problem file with a typo, a clip that cannot be read) exits with status 2 and
 one line; a solve that does not succeed still writes everything and exits with status 1.
+
+Every run directory also holds ``problem.json``: the problem as solved (the file with the
+command line's overrides), written first. ``--resume`` continues a run that was killed: given
+the same problem file and options and the same ``--out``, it solves the problem again into that
+directory (the solvers and the Warp simulator on the CPU are deterministic, so the result is
+the uninterrupted run's, up to the wall-clock fields; a shooting run that stopped at
+``solver.max_seconds`` is the exception: its stop depends on the machine's speed, so a resume,
+like a second uninterrupted run, can stop elsewhere). A run whose ``report.json`` (written
+last) exists has finished: ``--resume`` reports it and exits as it did. A directory made from a
+different problem is refused. Every file is written atomically (:mod:`diffwalk.rundir`), so a
+killed run leaves complete files only (and hidden temporary ones, removed by ``--resume``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import sys
 import time
+from pathlib import Path
 
-from ..rundir import make_run_dir, write_json
+from ..errors import UsageError
+from ..rundir import is_temp, jsonable, make_run_dir, resume_run_dir, write_json
+
+RECORD = "problem.json"
+"""the run directory's record of the problem it solves (what ``--resume`` checks)"""
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("problem", help="gait problem file (YAML), e.g. problems/gait_walk.yaml")
     parser.add_argument("--out", default=None, help="run directory (default runs/trajopt-<time>)")
     parser.add_argument("--overwrite", action="store_true", help="replace files in an existing --out")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue a killed run in --out (the same problem and options): solve it again into "
+                             "the same directory (deterministic: the uninterrupted run's result); a finished run is "
+                             "reported")
     parser.add_argument("--intervals", type=int, default=None, help="override mesh.intervals")
     parser.add_argument("--method", default=None,
                         help="override mesh.method (collocation: trapezoidal | hermite_simpson | radau) or the method "
@@ -59,6 +81,11 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from .problem import ProblemError, load_problem
 
+    if getattr(args, "resume", False):  # bad use is found before anything is solved
+        if args.out is None:
+            raise UsageError("--resume needs --out (the run directory to continue)")
+        if not Path(args.out).is_dir():
+            raise UsageError(f"{args.out}: no such run directory to resume")
     prob = load_problem(args.problem)
     if args.compare:
         from .compare import run_compare
@@ -67,6 +94,65 @@ def run(args) -> int:
     if getattr(prob, "method", "collocation") != "collocation":
         return _run_shooting(prob, args)
     return _run_collocation(prob, args)
+
+
+def _fingerprint(prob) -> dict:
+    """the problem as JSON: every field but where it was read from (``source``; ``base_dir``
+    absolute) and the solver's print level"""
+    d = json.loads(json.dumps(jsonable(dataclasses.asdict(prob)), default=str))
+    d.pop("source", None)
+    d["base_dir"] = str(Path(d.get("base_dir") or ".").resolve())
+    if isinstance(d.get("solver"), dict):
+        d["solver"].pop("print_level", None)
+    return d
+
+
+def _record(args, probs) -> dict:
+    return jsonable({"problems": [_fingerprint(p) for p in probs],
+                     "options": {"no_replay": bool(getattr(args, "no_replay", False))}})
+
+
+def finished_run(args, probs, finished: str = "report.json") -> dict | None:
+    """with ``--resume``: the contents of ``finished`` (the file a run writes last) when ``--out``
+    holds a finished run of the same problems, else None; a directory of another problem or
+    command is a :class:`UsageError`. Reads only: call it before anything slow."""
+    if not getattr(args, "resume", False):
+        return None
+    out = Path(args.out)
+    saved = out / RECORD
+    if not saved.is_file():
+        if any(p for p in out.iterdir() if not is_temp(p)):
+            raise UsageError(f"{out}: no {RECORD}: not a diffwalk trajopt run directory")
+        return None  # killed before it wrote its record: solved from the start
+    try:
+        old = json.loads(saved.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError):
+        raise UsageError(f"{saved}: not a diffwalk trajopt run record") from None
+    new = json.loads(json.dumps(_record(args, probs)))
+    if not isinstance(old, dict) or any(old.get(k) != v for k, v in new.items()):
+        raise UsageError(f"{out}: its run was made from a different problem or options ({RECORD}); resume with the "
+                         f"same ones, or start again with --overwrite")
+    if not (out / finished).is_file():
+        return None
+    print(f"{out}: already finished ({finished}); nothing to resume", file=sys.stderr)
+    try:
+        return json.loads((out / finished).read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError):
+        raise UsageError(f"{out / finished}: not valid JSON") from None
+
+
+def open_run_dir(args, probs, prefix: str = "trajopt", finished: str = "report.json") -> Path:
+    """the run directory, ``problem.json`` written first. A new run: ``make_run_dir`` (with
+    ``--overwrite``, ``finished`` is removed first: a killed overwriting run is not mistaken for
+    a finished one); ``--resume`` (after :func:`finished_run`): ``--out``, its temporary files
+    removed."""
+    if getattr(args, "resume", False):
+        out = resume_run_dir(args.out)
+    else:
+        out = make_run_dir(args.out, prefix, args.overwrite)
+        (out / finished).unlink(missing_ok=True)
+    write_json(out / RECORD, _record(args, probs))
+    return out
 
 
 def shooting_changes(prob, args, where):
@@ -101,9 +187,14 @@ def _run_shooting(prob, args) -> int:
     from .shooting.setup import make_setup
 
     prob = shooting_changes(prob, args, args.problem)
+    if (rep := finished_run(args, [prob])) is not None:
+        s = rep["solve"]
+        print(f"{args.out}: {', '.join(rep['files'])}")
+        return 0 if s["max_violation"] is not None and s["max_violation"] <= prob.solver.defect_tol \
+            and rep["replay"].get("finite") else 1
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     setup = make_setup(prob, log)  # bad input is found before the run directory exists
-    out = make_run_dir(args.out, "trajopt", args.overwrite)
+    out = open_run_dir(args, [prob])
     bar = _Bar(prob.solver)
     try:
         result = run_shooting(prob, out, log=log, tick=bar.tick, setup=setup)
@@ -178,6 +269,9 @@ def _run_collocation(prob, args) -> int:
     clip = prob.clip_path()
     if clip is not None and not clip.exists():
         raise ProblemError(f"{args.problem}: warm_start.clip: no such file {clip}")
+    if (rep := finished_run(args, [prob])) is not None:
+        print(f"{args.out}: {', '.join(rep['files'])}")
+        return 0 if rep["solve"]["success"] else 1
     from ..character import CharacterError
     from .runner import setup
 
@@ -186,7 +280,7 @@ def _run_collocation(prob, args) -> int:
         prepared = setup(prob, log)
     except CharacterError as e:
         raise ProblemError(f"{args.problem}: character: {e}") from None
-    out = make_run_dir(args.out, "trajopt", args.overwrite)
+    out = open_run_dir(args, [prob])
     t0 = time.perf_counter()
     result = run_problem(prob, out, replay=not args.no_replay, log=log, prepared=prepared)
     rep = result["report"]

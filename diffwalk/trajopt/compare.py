@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..rundir import jsonable, make_run_dir, write_json
+from ..rundir import atomic_write_text, jsonable, write_json
 
 
 def tracking_vs_playback(art, q: np.ndarray, playback) -> dict:
@@ -53,7 +53,7 @@ def tracking_vs_playback(art, q: np.ndarray, playback) -> dict:
 
 
 def run_compare(args) -> int:
-    from .cli import shooting_changes
+    from .cli import finished_run, open_run_dir, shooting_changes
     from .problem import load_problem
     from .shooting.runner import run_shooting
     from .shooting.setup import make_setup
@@ -64,18 +64,21 @@ def run_compare(args) -> int:
     names = [Path(p).stem for p in paths]
     if names[0] == names[1]:
         names = [names[0] + "-a", names[1] + "-b"]
+    probs = [p if p.method == "collocation" else shooting_changes(p, args, path) for p, path in zip(probs, paths)]
+    if finished_run(args, probs, "compare.json") is not None:
+        print((Path(args.out) / "compare.md").read_text(encoding="utf-8"), end="")
+        return 0
     setups = {}
     for i, (p, path) in enumerate(zip(probs, paths)):
         if p.method != "collocation":
-            probs[i] = shooting_changes(p, args, path)
-            setups[i] = make_setup(probs[i], log)
+            setups[i] = make_setup(p, log)
         else:
             clip = p.clip_path()
             if clip is not None and not clip.exists():
                 from .problem import ProblemError
 
                 raise ProblemError(f"{path}: warm_start.clip: no such file {clip}")
-    out = make_run_dir(args.out, "trajopt-compare", args.overwrite)
+    out = open_run_dir(args, probs, "trajopt-compare", "compare.json")
     # the yardstick: the shooting problem's reference (its playback at the physics rate)
     judge = next((setups[i] for i in setups if setups[i].playback is not None), None)
     rows = []
@@ -121,9 +124,9 @@ def run_compare(args) -> int:
             v = row.get(k)
             cells.append(f"{v:.4g}" if isinstance(v, float) else str(v if v is not None else "-"))
         lines.append("| " + " | ".join(cells) + " |")
-    (out / "compare.md").write_text("# side by side\n\nThe Warp replay of each solution against the reference clip "
-                                    "(posture at the best phase alignment, root path from the aligned start).\n\n"
-                                    + "\n".join(lines) + "\n")
+    atomic_write_text(out / "compare.md", "# side by side\n\nThe Warp replay of each solution against the reference "
+                      "clip (posture at the best phase alignment, root path from the aligned start).\n\n"
+                      + "\n".join(lines) + "\n")
     print(f"{out}: compare.md, compare.json, {', '.join(names)}/")
     print("\n".join(lines))
     return 0

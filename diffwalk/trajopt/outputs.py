@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -102,11 +101,9 @@ def gait_reference(traj: GaitTrajectory, *, source: str = "", info: dict | None 
 
 
 def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
-    return path
+    from ..rundir import atomic_savefig
+
+    return atomic_savefig(fig, Path(path), dpi=110)
 
 
 def _figure(*args, **kw):

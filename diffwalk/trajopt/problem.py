@@ -472,22 +472,12 @@ def load_problem(path: str | os.PathLike):
     """read and check a trajectory-optimization problem file: its ``method`` picks the schema
     (collocation, the default: :class:`GaitProblem`; shooting | multiple_shooting:
     :class:`diffwalk.trajopt.shooting.problem.ShootingProblem`)"""
-    from ..textfiles import ParseFailure, decode, load_yaml
+    from ..problems import kind_of, read_data
 
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ProblemError(f"{path}: no such problem file") from None
-    except OSError as e:
-        raise ProblemError(f"{path}: cannot read: {e.strerror}") from None
-    try:
-        data = load_yaml(decode(raw))
-    except ParseFailure as e:
-        line = f" line {e.line}" if e.line else ""
-        raise ProblemError(f"{path}:{line} not valid YAML: {e.reason}") from None
-    if data is None:
-        data = {}
+    data = read_data(path, ProblemError)
+    if kind_of(data) == "learn":
+        raise ProblemError(f"{path}: a learning problem (task: {data['task']!r}): run it with `diffwalk train {path}`")
     method = data.get("method", "collocation") if isinstance(data, dict) else "collocation"
     if method not in METHODS_ALL:
         raise ProblemError(f"{path}: method must be one of {', '.join(METHODS_ALL)}, got {method!r}")

@@ -174,9 +174,6 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
 
 def _save_npz(path: Path, **arrays) -> Path:
     """numpy arrays to ``path``, written to a temporary name and renamed"""
-    import os
+    from ..rundir import atomic_npz
 
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
-    return path
+    return atomic_npz(path, **arrays)

@@ -16,13 +16,12 @@ The run directory (``diffwalk trajopt PROBLEM.yaml --out DIR`` for a problem wit
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ...rundir import jsonable, write_json
+from ...rundir import atomic_npz, jsonable, write_json
 
 
 def solve_shooting(prob, log=None, tick=None, setup=None):
@@ -93,7 +92,4 @@ def run_shooting(prob, out: Path, *, log=None, tick=None, setup=None) -> dict:
 
 
 def _save_npz(path: Path, **arrays) -> Path:
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
-    return path
+    return atomic_npz(path, **arrays)

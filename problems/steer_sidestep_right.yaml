@@ -1,0 +1,14 @@
+# Sidestep right: the target on the character's right.
+#   diffwalk train problems/steer_sidestep_right.yaml --out runs/steer_sidestep_right     (--quick: a smoke run with every output)
+# Schema: diffwalk/tasks/problem.py (unknown keys are errors).
+task: steer
+character: walker
+strength: human
+method: gradient
+commands:
+  modes: {right: 1.0}
+  speed: {forward: [0.5, 1.2], right: [0.2, 0.5]}
+style:
+  gaits:
+    - {clip: ../mocap/walk.bvh, reverse: backward}   # forward, and the cycle played backwards
+  weight: 1.0
