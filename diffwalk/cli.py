@@ -8,10 +8,12 @@ Usage:
   diffwalk bench sim [--format json] [--device cpu]     simulator speed beside MuJoCo
   diffwalk character NAME_OR_FILE [--mjcf OUT.xml]      summary of a character, MJCF export
   diffwalk imitate CLIP [--character walker] [--out DIR] train a controller that performs the clip
+  diffwalk imitate CLIPS_DIRS_GLOBS... --out DIR        one controller per clip, parallel (--workers N, --ray ADDR)
   diffwalk evaluate RUN [--quick]                       pushes, noise, a changed world, MuJoCo
   diffwalk train PROBLEM.yaml [--out DIR] [--quick]     learn a steering (or imitation) problem file
   diffwalk play RUN --commands SCHEDULE.yaml            steer a trained controller through a schedule
   diffwalk trajopt PROBLEM.yaml [--out DIR]             trajectory optimisation: collocation (CasADi) or shooting through Warp (nlopt)
+  diffwalk render RUN [--exr] [--png] [--out DIR]       per-frame EXR (colour, depth, part id) and PNG of a run's motion
 
 Run `diffwalk COMMAND --help` for a command's options. Bad input exits with status 2 and a
 one-line message naming the file and what was expected.
@@ -35,6 +37,7 @@ COMMANDS = {
     "evaluate": ("diffwalk.evaluation.cli", "test a trained controller: pushes, noise, changed worlds, MuJoCo"),
     "train": ("diffwalk.tasks.cli_train", "learn the controller of a problem file: steering (live commands) or imitation"),
     "play": ("diffwalk.tasks.cli_play", "run a trained steering controller through a command schedule"),
+    "render": ("diffwalk.render.cli", "per-frame images of a run's motion: EXR (colour, Z depth, part id) and PNG"),
     "trajopt": ("diffwalk.trajopt.cli", "trajectory optimisation: direct collocation (CasADi, IPOPT) or (multiple) shooting through the Warp simulator (nlopt, Adam)"),
 }
 

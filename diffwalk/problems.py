@@ -75,9 +75,12 @@ def load(path: str | os.PathLike, expect: str | None = None):
 def learning_problem(data: dict, path: Path):
     from .rewards.config import ConfigError
 
+    from .sim.terrain_config import resolve_exr_path
+
     task = data.get("task")
     if task not in TASKS:
         raise ProblemFileError(f"{path}: task: expected one of {', '.join(TASKS)}, got {task!r}")
+    data = resolve_exr_path(data, path.parent)  # env.terrain.exr: relative to the file, as clip is
     try:
         if task == "steer":
             import dataclasses

@@ -65,6 +65,9 @@ class Case:
     """further run-directory files whose contents must equal the uninterrupted run's"""
     tolerance: float = 0.0
     """largest accepted |difference| of a number (0: bit for bit)"""
+    cpu_clock: bool = True
+    """place the kill moments by the process's CPU time (else by wall-clock time: for a command
+    whose work is in subprocesses, whose CPU time reaches the parent only when they end)"""
     timeout: float = 1200.0
     env: dict = dataclasses.field(default_factory=dict)
     root: Path = ROOT
@@ -90,6 +93,12 @@ def _check_text(path: Path):
     text = path.read_bytes().decode("utf-8")
     if not text or not text.endswith("\n"):
         raise ValueError("empty or not ending in a newline")
+
+
+def _check_log(path: Path):
+    """a batch's clip log (diffwalk.learn.batch): append-only, like TensorBoard's events; a kill
+    may leave its last line torn, so only that it reads"""
+    path.read_bytes()
 
 
 def _check_csv(path: Path):
@@ -239,7 +248,8 @@ def _check_events(path: Path):
 # files are compared with the uninterrupted run's.
 CHECKS = {".json": _check_json, ".csv": _check_csv, ".yaml": _check_yaml, ".yml": _check_yaml, ".npz": _check_npz,
           ".pt": _check_pt, ".png": _check_png, ".gif": _check_gif, ".glb": _check_glb, ".mp4": _check_mp4,
-          ".bvh": _check_bvh, ".md": _check_text, ".txt": _check_text, ".html": _check_text, ".xml": _check_xml}
+          ".bvh": _check_bvh, ".md": _check_text, ".txt": _check_text, ".html": _check_text, ".xml": _check_xml,
+          ".log": _check_log}
 
 
 def is_event_file(path: Path) -> bool:
@@ -583,7 +593,7 @@ def campaign(case: Case, workdir: Path, trials: int, seed: int = 0, log=print, r
     # the moments: over the run once its directory exists, in CPU time where /proc has it (else
     # wall-clock time); a little less than all of it: a kill after the end tests nothing new
     span = 0.95 * max(reference["seconds"] - (reference["dir_seconds"] or 0.0), 0.5)
-    use_cpu = reference.get("cpu") is not None and reference.get("dir_cpu") is not None
+    use_cpu = case.cpu_clock and reference.get("cpu") is not None and reference.get("dir_cpu") is not None
     cpu_span = 0.95 * max(reference["cpu"] - reference["dir_cpu"], 0.5) if use_cpu else None
     rng = np.random.default_rng(seed)
     records = []
@@ -683,6 +693,18 @@ def imitate_case(quick: bool = True) -> Case:
     return Case("imitate" if quick else "imitate-tiny", argv, "metrics.json", WALL_IMITATE, same)
 
 
+def imitate_batch_case() -> Case:
+    """``diffwalk imitate CLIP CLIP --workers 2`` (diffwalk.learn.batch): two tiny clips (the
+    suite's tiny run) in one batch; its summary.json, each clip's metrics.json and policies
+    compared (wall-clock keys, the attempts and sessions of a resumed batch ignored)"""
+    argv = ["imitate", "mocap/walk.bvh", "mocap/deepmimic/humanoid3d_walk.txt", "--workers", "2", "--steps", "48",
+            "--video", "none", "--set", "gradient.max_minutes=60", *IMITATE_TINY]
+    same = tuple(f"{n}/{f}" for n in ("walk", "humanoid3d_walk")
+                 for f in ("metrics.json", "policy.pt", "policy_last.pt", "history.csv", "motion.bvh"))
+    ignore = WALL_IMITATE + ("*train_seconds", "*attempts", "sessions", "wall_over_ideal")
+    return Case("imitate-batch", argv, "summary.json", ignore, same, cpu_clock=False)
+
+
 SHOOTING_PROBLEM = """\
 # killed-run campaign: a short tracking problem (the walker, 12 physics steps in 2 segments)
 method: multiple_shooting
@@ -755,6 +777,7 @@ CASES = {
     "train": lambda work: train_case(),
     "imitate": lambda work: imitate_case(True),
     "imitate-tiny": lambda work: imitate_case(False),
+    "imitate-batch": lambda work: imitate_batch_case(),
     "trajopt-shooting": lambda work: trajopt_case("shooting", work / "problems"),
     "trajopt-standing": lambda work: trajopt_case("standing", work / "problems", iters=40),
     "trajopt-collocation": lambda work: trajopt_case("collocation", work / "problems"),

@@ -95,12 +95,17 @@ def export_mjcf(
     drives: str = "none",
     gravity: bool = True,
     friction: float = 1.0,
+    terrain=None,
 ) -> str:
     """The character as MJCF text; also written to ``path`` (atomically) when given.
 
     timestep [s] and integrator (``Euler``, ``RK4``, ``implicit``, ``implicitfast``) go into
     ``<option>``; ``floor`` adds a plane at z = 0; ``gravity`` is -9.81 m/s^2 along z or none;
     ``friction`` is the sliding friction coefficient of every geom and the floor.
+    ``terrain`` (a :class:`diffwalk.sim.terrain.Terrain`): with ``floor``, the floor is an
+    ``<hfield>`` of the terrain's grid instead of the plane (MuJoCo's heightfield is
+    piecewise linear between the samples, diffwalk's bicubic: they agree at the samples, and
+    between them to about ``h'' dx^2 / 8``; outside the grid MuJoCo has no ground).
 
     drives:
       ``"none"``: no actuators; joint damping is the passive ``dof_damping``.
@@ -141,8 +146,13 @@ def export_mjcf(
                   gravity=_v((0.0, 0.0, -GRAVITY if gravity else 0.0)))
     default = ET.SubElement(root, "default")
     ET.SubElement(default, "geom", contype="2", conaffinity="1", friction=fric, rgba="0.8 0.6 0.4 1")
+    if floor and terrain is not None:
+        hfield_pos = _export_hfield(root, terrain)
     world = ET.SubElement(root, "worldbody")
-    if floor:
+    if floor and terrain is not None:
+        ET.SubElement(world, "geom", name="floor", type="hfield", hfield="terrain", pos=_v(hfield_pos),
+                      contype="1", conaffinity="2", friction=fric, rgba="0.3 0.4 0.5 1")
+    elif floor:
         ET.SubElement(world, "geom", name="floor", type="plane", size="0 0 1", contype="1",
                       conaffinity="2", friction=fric, rgba="0.3 0.4 0.5 1")
 
@@ -193,6 +203,21 @@ def export_mjcf(
     if path is not None:
         _write_atomic(Path(path), text)
     return text
+
+
+def _export_hfield(root: ET.Element, terrain) -> tuple[float, float, float]:
+    """the terrain as ``<asset><hfield name="terrain">``; returns the floor geom's position.
+    MuJoCo: the elevation's first row is the grid's last (largest y), the data is normalised to
+    [0, 1] and scaled by size[2] above the geom's z; the grid spans +-size[0], +-size[1]."""
+    h = np.asarray(terrain.heights, dtype=float)
+    lo, hi = float(h.min()), float(h.max())
+    span = max(hi - lo, 1e-9)
+    rx, ry = 0.5 * (terrain.nx - 1) * terrain.dx, 0.5 * (terrain.ny - 1) * terrain.dy
+    asset = ET.SubElement(root, "asset")
+    ET.SubElement(asset, "hfield", name="terrain", nrow=str(terrain.ny), ncol=str(terrain.nx),
+                  size=_v((rx, ry, span, max(0.1, span))),
+                  elevation=" ".join("%.9g" % v for v in ((h[::-1] - lo) / span).ravel()))
+    return terrain.x0 + rx, terrain.y0 + ry, lo
 
 
 def _export_geom(art: Articulation, g: int, body: ET.Element) -> None:

@@ -22,6 +22,15 @@ Per step and world it reports:
 Resetting is the caller's business: ``replay(mask)`` puts worlds on the reference at their
 current time (demonstration replay), ``reset(mask)`` starts new episodes (reference state
 initialisation at a random phase when ``random_start``).
+
+Terrain (``EnvConfig.terrain``): the worlds stand on its terrains (several variants: a training
+world, ``randomize`` given, draws one at every episode start; otherwise world ``i`` stands on
+variant ``i % variants``). The reference, recorded on flat ground, is moved up by the mean
+ground height within 25 cm of its root (``Observer.ground_under``): its root height, the loss's
+root height and the root-height termination count from the ground; a world put on the
+reference (reset, replay) is lifted further where a contact point would be below the ground.
+Observed root heights and part contacts count from the ground under them (``Observer``); the
+evaluation's falls too (``fell``).
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ from ..learn.playback import Playback
 from ..learn.simstep import DecisionSim
 from ..rewards import DeepMimicConfig, PoseState, Skeleton, deepmimic_reward, pose_error_m
 from ..sim.model import Model
+from ..sim.terrain import TerrainSet
 from .perturb import Randomizer
 
 
@@ -78,13 +88,21 @@ class ImitationEnv:
         self.playback = playback
         self.worlds = int(worlds)
         self.dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
-        self.model = Model(art, dtype=cfg.dtype)
+        terrains = cfg.terrain.build()
+        self.terrain = None if terrains is None else TerrainSet(terrains)
+        """the ground's terrains (None: the plane z = 0)"""
+        self.model = Model(art, dtype=cfg.dtype, terrain=self.terrain)
         self.sim = DecisionSim(self.model, substeps=cfg.substeps, frame_skip=cfg.frame_skip,
                                physics_hz=cfg.physics_hz,
                                threads=cfg.sim_threads if sim_threads is None else sim_threads)
         self.observer = Observer(art, self.dtype, cfg.contact_height_m,
                                  None if cfg.contact_allowed is None else tuple(cfg.contact_allowed),
-                                 cfg.root_offset_clip_m if cfg.track_root_xy else 0.0)
+                                 cfg.root_offset_clip_m if cfg.track_root_xy else 0.0, terrain=self.terrain)
+        n_terrain = 1 if self.terrain is None else len(self.terrain)
+        self.terrain_index = torch.arange(int(worlds), dtype=torch.long) % n_terrain
+        """(W,) each world's terrain (drawn at episode starts for randomised training worlds)"""
+        self.observer.terrain_index = self.terrain_index
+        self._random_terrain = randomize is not None and n_terrain > 1
         self.skeleton = Skeleton.from_articulation(art)
         self.deepmimic_cfg = deepmimic
         self.generator = torch.Generator().manual_seed(int(seed))
@@ -131,12 +149,46 @@ class ImitationEnv:
         self.sim.close()
 
     def ref(self, k: torch.Tensor) -> dict:
-        return self.playback.at(k)
+        """the reference at physics steps k (W,), on a terrain moved up by the ground under its root"""
+        r = self.playback.at(k)
+        if self.terrain is None:
+            return r
+        with torch.no_grad():
+            dz = self.observer.ground_under(r["q"][:, :2]).to(r["q"].dtype)
+        r = dict(r)
+        q = r["q"].clone()
+        q[:, 2] = q[:, 2] + dz
+        r["q"] = q
+        for key in ("body_pos", "raw_body_pos"):
+            if key in r:
+                p = r[key].clone()
+                p[..., 2] = p[..., 2] + dz[:, None]
+                r[key] = p
+        return r
+
+    def set_terrain_index(self, index: torch.Tensor) -> None:
+        """each world's terrain (W,) (an index into ``terrain``; clamped to it)"""
+        self.terrain_index = index.to(torch.long).clone()
+        self.observer.terrain_index = self.terrain_index
+
+    def _lift_onto_terrain(self, mask: torch.Tensor) -> None:
+        """move the masked worlds up where a contact point of theirs is below the ground"""
+        if self.terrain is None or not bool(mask.any()):
+            return
+        with torch.no_grad():
+            gap = self.observer.lowest_point(self.observer.kinematics(self.q.detach(), None)).min(1).values
+            lift = torch.where(mask, (-gap).clamp(min=0.0), torch.zeros_like(gap)).to(self.q.dtype)
+        q = self.q.clone()
+        q[:, 2] = q[:, 2] + lift
+        self.q = q
+        self._kin = None
 
     def state_dict(self) -> dict:
         d = {"q": self.q.detach().clone(), "qd": self.qd.detach().clone(), "k": self.k.clone(),
              "t": self.t.clone(), "strength": self.strength.detach().clone(),
              "generator": self.generator.get_state()}
+        if self.terrain is not None:
+            d["terrain_index"] = self.terrain_index.clone()
         if self.randomizer is not None:
             d["randomizer"] = self.randomizer.state_dict()
         if self._obs_stats is not None:
@@ -147,6 +199,8 @@ class ImitationEnv:
         self.q, self.qd, self.k, self.t = d["q"].clone(), d["qd"].clone(), d["k"].clone(), d["t"].clone()
         self.strength = d["strength"].clone()
         self.generator.set_state(d["generator"])
+        if self.terrain is not None and "terrain_index" in d:
+            self.set_terrain_index(d["terrain_index"])
         if self.randomizer is not None and "randomizer" in d:
             self.randomizer.load_state_dict(d["randomizer"])
             if self.scale is not None:
@@ -179,6 +233,7 @@ class ImitationEnv:
         self.qd = torch.where(m, r["qd"], self.qd)
         self.strength = torch.where(m, torch.ones_like(self.strength), self.strength)
         self._kin = None
+        self._lift_onto_terrain(mask)
 
     def replay(self, mask: torch.Tensor) -> None:
         """demonstration replay: the masked worlds take the reference state at their time"""
@@ -199,12 +254,16 @@ class ImitationEnv:
             k0 = torch.zeros(W, dtype=torch.long)
         self.k = torch.where(mask, k0, self.k)
         self.t = torch.where(mask, torch.zeros_like(self.t), self.t)
+        if self._random_terrain:
+            drawn = torch.randint(0, len(self.terrain), (W,), generator=self.generator)
+            self.set_terrain_index(torch.where(mask, drawn, self.terrain_index))
         self._put_reference(mask, self.k)
         if self.randomizer is not None:
             self.randomizer.reset(mask)
             if self.randomizer.cfg.starts:
                 self.q, self.qd = self.randomizer.perturb_start(mask, self.q, self.qd)
                 self._kin = None
+                self._lift_onto_terrain(mask)  # moved off the reference's path: onto the ground again
 
     # ------------------------------------------------------------------------------------
     def kinematics(self) -> dict:
@@ -249,6 +308,18 @@ class ImitationEnv:
                 raise ValueError(f"scale must be positive with shape ({self.worlds}, 4), got {tuple(scale.shape)}")
         self.scale = scale
 
+    def _sim_terrain(self) -> torch.Tensor | None:
+        return None if self.terrain is None else self.terrain_index
+
+    def fell(self, q: torch.Tensor, fall_height_m: float, index: torch.Tensor | None = None) -> torch.Tensor:
+        """(N,) bool: states q (N, nq) that have fallen: the root below ``fall_height_m`` above the
+        ground under it, or a part that may not touch the ground on it; ``index`` (N,): their
+        worlds' terrains (default: this environment's, N = W)"""
+        kin = self.observer.kinematics(q, None)
+        with torch.no_grad():
+            h = q[:, 2] - (self.observer.ground(q[:, 0], q[:, 1], index) if self.terrain is not None else 0.0)
+            return (h < fall_height_m) | self.observer.bad_contact(kin, index)
+
     def step(self, action: torch.Tensor, *, substates: bool = False, tau: torch.Tensor | None = None,
              effort: bool = False, metrics: bool = True) -> StepResult:
         """one decision of every world (differentiable when the action or the state needs grad).
@@ -266,12 +337,13 @@ class ImitationEnv:
                 for i in range(self.cfg.frame_skip):
                     ti = None if tau is None else (tau[i] if tau.dim() == 3 else tau)
                     q, qd = self.sim.step_nograd(q, qd, target.detach(), strength.detach(), physics_steps=1,
-                                                 tau=ti, scale=self.scale, effort=effort)
+                                                 tau=ti, scale=self.scale, effort=effort, terrain=self._sim_terrain())
                     subs.append(q)
         else:
             if tau is None and self.randomizer is not None:
                 tau = self.randomizer.tau(self.q)
-            q, qd = self.sim.step(self.q, self.qd, target, strength, tau=tau, scale=self.scale)
+            q, qd = self.sim.step(self.q, self.qd, target, strength, tau=tau, scale=self.scale,
+                                  terrain=self._sim_terrain())
         self.q, self.qd, self.strength = q, qd, strength
         self.k = self.k + self.cfg.frame_skip
         self.t = self.t + 1

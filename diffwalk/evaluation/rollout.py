@@ -156,8 +156,8 @@ def playback_rollout(policy: Callable[[torch.Tensor], torch.Tensor], env: Imitat
     n = q_all.shape[0] - 1
     # falls at every physics step, in one batch
     flat = q_all[1:].reshape(n * W, -1)
-    kin = env.observer.kinematics(flat, None)
-    fell = ((flat[:, 2] < fall_height_m) | env.observer.bad_contact(kin)).reshape(n, W).numpy()
+    # heights above the ground under the root and the parts (a terrain's: each world's own)
+    fell = env.fell(flat, fall_height_m, index=env.terrain_index.repeat(n)).reshape(n, W).numpy()
     fall_step = np.where(fell.any(0), np.argmax(fell, axis=0) + 1, -1)
     env.set_scale(None)
     return Rollout(q=q_all.double().numpy(), k=k_all.numpy(), fall_step=fall_step, effort=efforts or None,

@@ -9,6 +9,8 @@ get the drive law of diffwalk's joints: gain ``alpha Kp``, damping ``alpha Kd`` 
 joint computed from the norm of its nominal drive torques at that state, strength included.
 Observations come from MuJoCo's state through the same observation function as in training;
 the policy acts at the same rate. Falls and errors are measured as in the Warp rollouts.
+On a terrain MuJoCo's floor is an ``<hfield>`` of the environment's first terrain (its
+variant 0; ``export_mjcf(terrain=)``), the start and the falls count from it.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from ..envs.imitation import ImitationEnv
 from ..rewards import pose_error_m
 
 
-def _mjcf_with_pd(art, h: float) -> str:
-    text = export_mjcf(art, timestep=h, integrator="implicitfast", drives="none")
+def _mjcf_with_pd(art, h: float, terrain=None) -> str:
+    text = export_mjcf(art, timestep=h, integrator="implicitfast", drives="none", terrain=terrain)
     root = ET.fromstring(text)
     act = ET.SubElement(root, "actuator")
     for d in range(6, art.dof_count):
@@ -44,7 +46,10 @@ def mujoco_rollouts(policy, env: ImitationEnv, starts, seconds: float, fall_heig
 
     art, cfg = env.art, env.cfg
     h = 1.0 / (cfg.physics_hz * cfg.substeps)
-    mm = mujoco.MjModel.from_xml_string(_mjcf_with_pd(art, h))
+    terrain = None if env.terrain is None else env.terrain.terrains[0]
+    if terrain is not None:
+        env.set_terrain_index(torch.zeros(env.worlds, dtype=torch.long))
+    mm = mujoco.MjModel.from_xml_string(_mjcf_with_pd(art, h, terrain))
     md = mujoco.MjData(mm)
     driven = np.nonzero(np.asarray(art.dof_joint) >= 0)[0]
     kp = np.asarray(art.dof_stiffness)[driven]
@@ -97,7 +102,8 @@ def mujoco_rollouts(policy, env: ImitationEnv, starts, seconds: float, fall_heig
         qa = torch.as_tensor(np.array(qs), dtype=env.dtype)
         kin = env.observer.kinematics(qa, None)
         ref = env.playback.at(torch.as_tensor(ks))
-        fell = ((qa[:, 2] < fall_height_m) | env.observer.bad_contact(kin) | ~torch.isfinite(qa).all(1)).numpy()
+        fell = (env.fell(qa, fall_height_m, index=torch.zeros(len(qa), dtype=torch.long))
+                | ~torch.isfinite(qa).all(1)).numpy()
         n = len(qs)
         stop = int(np.argmax(fell)) + 1 if fell.any() else n
         pe = pose_error_m(kin["body_pos"].double(), ref["body_pos"].double()).numpy()

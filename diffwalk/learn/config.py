@@ -23,6 +23,7 @@ import yaml
 
 from ..evaluation.config import RobustnessConfig, quick_robustness
 from ..rewards.config import ConfigBase, ConfigError
+from ..sim.terrain_config import TerrainConfig, resolve_exr_path
 
 __all__ = ["ConfigError", "EnvConfig", "LossConfig", "PolicyConfig", "GradientConfig", "PPOConfig", "EvalConfig",
            "RandomizeConfig", "RobustnessConfig", "ImitateConfig", "quick_config", "save_config"]
@@ -84,6 +85,9 @@ class EnvConfig(ConfigBase):
     sim_threads: int = 2
     """threads (cores) that step the worlds in parallel chunks"""
     dtype: str = "float32"
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
+    """the ground (``diffwalk.sim.terrain_config``): the plane z = 0 by default, or a generated or
+    EXR heightfield; the worlds start on it, and heights (root, contacts, falls) count from it"""
 
     def __post_init__(self):
         n = type(self).__name__
@@ -473,7 +477,7 @@ class ImitateConfig(ConfigBase):
         except ParseFailure as e:
             where = f"line {e.line}: " if e.line is not None else ""
             raise ConfigError(f"{p}: {where}not a valid YAML configuration: {e.reason}") from None
-        return cls.from_dict(data or {}, where=str(p))
+        return cls.from_dict(resolve_exr_path(data or {}, p.parent), where=str(p))
 
 
 def quick_config(cfg: ImitateConfig) -> ImitateConfig:

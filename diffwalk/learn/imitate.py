@@ -5,6 +5,7 @@
     diffwalk imitate humanoid3d_walk.txt --character humanoid3d
     diffwalk imitate mocap/walk.bvh --method both         # gradient and the PPO baseline, side by side
     diffwalk imitate mocap/walk.bvh --out runs/w --resume # continue an interrupted run
+    diffwalk imitate DIR_OR_GLOB... --out runs/b           # one run per clip, in parallel (diffwalk.learn.batch)
 
 The clip is converted to the character (directly when it is on the character's own skeleton,
 else retargeted by ``diffwalk.motion.retarget``), looped with a blended seam at the physics
@@ -85,7 +86,9 @@ ENV_STEP = "one policy decision of one world (frame_skip physics steps of the co
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("clip", help="motion clip (BVH, DeepMimic .txt) or a reference .npz")
+    parser.add_argument("clip", nargs="*",
+                        help="motion clip (BVH, DeepMimic .txt) or a reference .npz; several clips, folders or globs: "
+                             "one run per clip in --out DIR/<clip> and a summary (diffwalk.learn.batch)")
     parser.add_argument("--character", default=None,
                         help="built-in name (walker, ybot, humanoid3d) or a character file (default walker)")
     parser.add_argument("--strength", default=None,
@@ -114,6 +117,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--camera", choices=("follow", "fixed"), default=None,
                         help="the video's camera: follow the character (default) or fixed over the whole path, "
                              "so that the travel shows (eval.video_camera)")
+    from .batch import add_arguments as batch_arguments
+
+    batch_arguments(parser)
 
 
 # ------------------------------------------------------------------------------------------
@@ -268,6 +274,12 @@ def run(args) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    if isinstance(args.clip, list):  # the command line: one clip, or a batch (diffwalk.learn.batch)
+        from .batch import is_batch, run_batch
+
+        if is_batch(args):
+            return run_batch(args)
+        args.clip = args.clip[0]
     if getattr(args, "seeds", None):
         from .seeds import run_seeds
 
@@ -290,6 +302,7 @@ def run(args) -> int:
             raise UsageError(str(e)) from None
         if not Path(cfg.clip).is_file():
             raise FileNotFoundError(f"{cfg.clip}: no such file")
+        cfg.env.terrain.build()  # a bad terrain (an EXR file) fails before a run directory exists
         out = None
     art = load_character(cfg.character).with_strength(cfg.strength)
     env_cfg = cfg.env.for_character(art)
@@ -589,7 +602,8 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
     from ..render.outputs import write_run_outputs
 
     summary["outputs"] = write_run_outputs(cfg.eval, art, pb, ref, cfg.clip, out, t, cfg.env.physics_hz,
-                                           title=f"{art.name} imitating {Path(cfg.clip).name} ({primary})")
+                                           title=f"{art.name} imitating {Path(cfg.clip).name} ({primary})",
+                                           terrain=cfg.env.terrain.build())
     _write_history(out, histories)
     summary["time/run_wall_seconds"] = time.perf_counter() - t_run
     write_json(out / "metrics.json", jsonable(summary))

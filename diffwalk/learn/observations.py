@@ -31,6 +31,10 @@ reference's next pose                 3 (nb - 1) + 10     the reference at the e
 (nb bodies, nj driven joints, nh hinge axes; the walker: 13 + 160 + 65 + 2 + 45 + 10 + 26 + 2
 = 323.) The SPEC's goal terms (goal velocity, target direction and position) have no meaning
 when imitating and are replaced by the reference terms.
+
+On a terrain (``Observer(..., terrain=)``) heights count from the ground: the root heights
+(this character's and the reference's) above the mean ground height within 25 cm of the root
+(``ground_under``), a part's contact against the ground under its contact points.
 """
 
 from __future__ import annotations
@@ -65,10 +69,13 @@ class Observer:
     """Kinematics, contacts and observations of one character (see the module docstring)."""
 
     def __init__(self, art: Articulation, dtype=torch.float32, contact_height_m: float = 0.01,
-                 contact_allowed: tuple[str, ...] | None = None, root_offset_clip_m: float = 0.5):
+                 contact_allowed: tuple[str, ...] | None = None, root_offset_clip_m: float = 0.5,
+                 terrain=None):
         """``contact_allowed``: name fragments of the parts that may touch the ground (None: the
         character's fall-contact flags, else feet, shins and toes); ``root_offset_clip_m`` 0:
-        the offset to the reference's root is observed as zero"""
+        the offset to the reference's root is observed as zero; ``terrain``: a
+        ``diffwalk.sim.terrain.TerrainSet`` (None: the plane z = 0), each world on the one
+        ``terrain_index`` names"""
         self.art = art
         self.dtype = dtype
         self.kin = WarpKinematics(art, dtype=dtype)
@@ -86,28 +93,57 @@ class Observer:
         self.mass = torch.tensor(np.asarray(art.body_mass), dtype=dtype)
         self.root_offset_clip_m = root_offset_clip_m
         self.size = observation_size(art)
+        self.terrain = terrain
+        self.terrain_index: torch.Tensor | None = None
+        """(W,) long: each world's terrain (set by the environment)"""
+
+    # ------------------------------------------------------------------------------------
+    def ground(self, x: torch.Tensor, y: torch.Tensor, index: torch.Tensor | None = None) -> torch.Tensor:
+        """ground height [m] at points (x, y) of shape (W, ...), differentiable in x and y;
+        ``index`` (W,): the worlds' terrains (default ``terrain_index``)"""
+        if self.terrain is None:
+            return torch.zeros_like(x)
+        idx = self.terrain_index if index is None else index
+        if idx is None or idx.shape[0] != x.shape[0]:
+            raise ValueError(f"ground: {x.shape[0]} worlds, but terrain indices for "
+                             f"{None if idx is None else idx.shape[0]}")
+        return self.terrain.torch_height(idx.reshape((-1,) + (1,) * (x.dim() - 1)).expand(x.shape), x, y)
+
+    def ground_under(self, xy: torch.Tensor, index: torch.Tensor | None = None) -> torch.Tensor:
+        """(W,) the mean ground height at a root position xy (W, 2) and 4 points 25 cm from it (a
+        smooth reference level over steps)"""
+        if self.terrain is None:
+            return torch.zeros_like(xy[:, 0])
+        d = torch.tensor([[0.0, 0.0], [0.25, 0.0], [-0.25, 0.0], [0.0, 0.25], [0.0, -0.25]], dtype=xy.dtype)
+        p = xy[:, None, :] + d[None]
+        return self.ground(p[..., 0], p[..., 1], index).mean(1)
 
     # ------------------------------------------------------------------------------------
     def kinematics(self, q: torch.Tensor, qd: torch.Tensor) -> dict[str, torch.Tensor]:
         """body_pos, body_quat, com_pos, com_vel (per body), body_angvel, world frame"""
         return self.kin(q, qd)
 
-    def lowest_point(self, k: dict[str, torch.Tensor]) -> torch.Tensor:
-        """height of each body's lowest contact point [m], (W, nb); +inf for bodies without any"""
+    def lowest_point(self, k: dict[str, torch.Tensor], index: torch.Tensor | None = None) -> torch.Tensor:
+        """height of each body's lowest contact point above the ground under it [m], (W, nb);
+        +inf for bodies without any; ``index``: the worlds' terrains (see ``ground``)"""
         pos = k["body_pos"][:, self.cp_body]  # (W, ncp, 3)
         rot = k["body_quat"][:, self.cp_body]
-        z = (pos + quat_rotate(rot, self.cp_local.expand_as(pos)))[..., 2] - self.cp_radius
+        pts = pos + quat_rotate(rot, self.cp_local.expand_as(pos))
+        z = pts[..., 2] - self.cp_radius
+        if self.terrain is not None:
+            z = z - self.ground(pts[..., 0], pts[..., 1], index)
         W, nb = pos.shape[0], self.art.body_count
         out = torch.full((W, nb), float("inf"), dtype=z.dtype)
         return out.scatter_reduce(1, self.cp_body.expand(W, -1), z, reduce="amin", include_self=True)
 
-    def contacts(self, k: dict[str, torch.Tensor]) -> torch.Tensor:
+    def contacts(self, k: dict[str, torch.Tensor], index: torch.Tensor | None = None) -> torch.Tensor:
         """(W, nb) 1.0 where the body touches the ground (no gradient)"""
-        return (self.lowest_point(k).detach() < self.contact_height_m).to(self.dtype)
+        with torch.no_grad():
+            return (self.lowest_point(k, index) < self.contact_height_m).to(self.dtype)
 
-    def bad_contact(self, k: dict[str, torch.Tensor]) -> torch.Tensor:
+    def bad_contact(self, k: dict[str, torch.Tensor], index: torch.Tensor | None = None) -> torch.Tensor:
         """(W,) bool: a part that may not touch the ground does (SPEC's early termination)"""
-        c = self.contacts(k) > 0
+        c = self.contacts(k, index) > 0
         return (c & ~self.allowed[None]).any(1)
 
     # ------------------------------------------------------------------------------------
@@ -130,7 +166,10 @@ class Observer:
 
         root_vel = h(qd[:, 0:3])
         root_angvel = h(k["body_angvel"][:, 0])
-        parts = [root_pos[:, 2:3], orient6(root_q), root_vel, root_angvel]
+        root_h = root_pos[:, 2:3]
+        if self.terrain is not None:
+            root_h = root_h - self.ground_under(root_pos[:, :2])[:, None]
+        parts = [root_h, orient6(root_q), root_vel, root_angvel]
         parts.append(self.contacts(k))
         parts.append(h(k["com_vel"]).reshape(W, -1))
         parts.append(h(k["body_angvel"]).reshape(W, -1))
@@ -146,7 +185,7 @@ class Observer:
         rpos = ref["body_pos"]
         parts.append(h(rpos[:, 1:] - rpos[:, :1]).reshape(W, -1))
         rq = ref["q"]
-        parts.append(rq[:, 2:3])
+        parts.append(rq[:, 2:3] if self.terrain is None else rq[:, 2:3] - self.ground_under(rq[:, :2])[:, None])
         parts.append(orient6(ref["body_quat"][:, 0]))
         parts.append(h(ref["qd"][:, 0:3]))
         parts.append(rq[:, 7:])

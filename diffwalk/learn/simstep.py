@@ -30,6 +30,19 @@ import warp as wp
 from ..sim.model import Model, Scratch, Simulator
 
 
+def _terrain_index(terrain):
+    """a world's terrain indices as a contiguous int32 tensor (None stays None)"""
+    return None if terrain is None else torch.as_tensor(terrain).detach().to(torch.int32).contiguous()
+
+
+def _copy_terrain(control, terrain, lo: int, hi: int) -> None:
+    """worlds lo..hi's terrain indices into a Control (zeros without)"""
+    if terrain is None:
+        control.terrain.zero_()
+    else:
+        wp.copy(control.terrain, wp.from_torch(terrain[lo:hi].contiguous()))
+
+
 class _Buffers:
     """States, scratch and control for one chunk's taped decision."""
 
@@ -71,8 +84,8 @@ class _Lease:
 
 class _DecisionFn(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, q, qd, target, strength, dsim: "DecisionSim", tau, scale):
-        lease = dsim._forward_taped(q, qd, target, strength, tau, scale)
+    def forward(ctx, q, qd, target, strength, dsim: "DecisionSim", tau, scale, terrain):
+        lease = dsim._forward_taped(q, qd, target, strength, tau, scale, terrain)
         ctx.lease = lease
         ctx.dsim = dsim
         return dsim._gather(lease.bufs)
@@ -83,7 +96,7 @@ class _DecisionFn(torch.autograd.Function):
         out = dsim._backward(lease.bufs, gq, gqd)
         lease.release()
         ctx.lease = None
-        return out + (None, None, None)
+        return out + (None, None, None, None)
 
 
 class DecisionSim:
@@ -150,19 +163,23 @@ class DecisionSim:
 
     # ------------------------------------------------------------------------------------
     def step(self, q: torch.Tensor, qd: torch.Tensor, target: torch.Tensor, strength: torch.Tensor,
-             tau: torch.Tensor | None = None, scale: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+             tau: torch.Tensor | None = None, scale: torch.Tensor | None = None,
+             terrain: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """q (W, nq), qd (W, nv), target (W, nv) [rad], strength (W, nj) in [0, 1] -> state after
         the decision (q, qd). ``tau`` (W, nv): external generalized force held over the decision
-        (a push; not differentiated); ``scale`` (W, 4): per-world factors (``Control.scale``)."""
+        (a push; not differentiated); ``scale`` (W, 4): per-world factors (``Control.scale``);
+        ``terrain`` (W,) int: each world's terrain of the model (``Control.terrain``; None: 0)."""
         self._warmup()
         args = [x.to(self.torch_dtype).contiguous() for x in (q, qd, target, strength)]
         extra = [None if x is None else x.detach().to(self.torch_dtype).contiguous() for x in (tau, scale)]
+        terrain = _terrain_index(terrain)
         if torch.is_grad_enabled() and any(x.requires_grad for x in args):
-            return _DecisionFn.apply(*args, self, *extra)
-        return self.step_nograd(*[x.detach() for x in args], tau=extra[0], scale=extra[1])
+            return _DecisionFn.apply(*args, self, *extra, terrain)
+        return self.step_nograd(*[x.detach() for x in args], tau=extra[0], scale=extra[1], terrain=terrain)
 
     def step_nograd(self, q, qd, target, strength, physics_steps: int | None = None, *,
-                    tau: torch.Tensor | None = None, scale: torch.Tensor | None = None, effort: bool = False):
+                    tau: torch.Tensor | None = None, scale: torch.Tensor | None = None, effort: bool = False,
+                    terrain: torch.Tensor | None = None):
         """the non-differentiable path: ``physics_steps`` (default frame_skip) physics steps;
         ``effort``: accumulate the drives' effort (``reset_effort``, ``effort``)"""
         self._warmup()
@@ -175,6 +192,7 @@ class DecisionSim:
         strength = strength.to(self.torch_dtype).contiguous()
         tau = None if tau is None else tau.to(self.torch_dtype).contiguous()
         scale = None if scale is None else scale.to(self.torch_dtype).contiguous()
+        terrain = _terrain_index(terrain)
 
         def run(i, s):
             a, b, c, lo, hi, eff = s
@@ -190,6 +208,7 @@ class DecisionSim:
                 c.scale.fill_(1.0)
             else:
                 wp.copy(c.scale, wp.from_torch(scale[lo:hi]))
+            _copy_terrain(c, terrain, lo, hi)
             self.sims[i].simulate(a, b, c, self.h, self.substeps * n, effort=eff if effort else None)
             return wp.to_torch(b.q).clone(), wp.to_torch(b.qd).clone()
 
@@ -216,7 +235,7 @@ class DecisionSim:
         return Effort.from_array(self.model, np.concatenate([s[5].numpy() for s in self._sets(W)]))
 
     # ------------------------------------------------------------------------------------
-    def _forward_taped(self, q, qd, target, strength, tau=None, scale=None) -> _Lease:
+    def _forward_taped(self, q, qd, target, strength, tau=None, scale=None, terrain=None) -> _Lease:
         W = q.shape[0]
         chunks = self._chunks(W)
         bufs = [self._take(hi - lo) for lo, hi in chunks]
@@ -233,6 +252,7 @@ class DecisionSim:
                 b.control.scale.fill_(1.0)
             else:
                 wp.copy(b.control.scale, wp.from_torch(scale[lo:hi].contiguous()))
+            _copy_terrain(b.control, terrain, lo, hi)
 
         # every substep's launches are recorded once per buffer set (Simulator.record, no global
         # tape), then each chunk's forward replays run on its own thread, as the backward ones do

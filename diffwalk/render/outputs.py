@@ -24,20 +24,34 @@ def _timed(what: str, fn, log) -> dict:
     return info
 
 
+def terrain_mesh(terrain, q: np.ndarray, margin: float = 3.0):
+    """(vertices, faces) of a terrain (``diffwalk.sim.terrain.Terrain``) around the root path of
+    q (nf, nq), ``margin`` [m] beyond it, for the GLB"""
+    lo, hi = q[:, :2].min(0) - margin, q[:, :2].max(0) + margin
+    mesh = terrain.mesh(bounds=(lo[0], hi[0], lo[1], hi[1]))
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
 def write_run_outputs(ev, art, pb, ref, clip_path: str, out: Path, traj: dict, hz: float, title: str,
-                      log=None) -> dict:
+                      log=None, terrain=None) -> dict:
     """Write the GLB, the video (``ev.video``: mp4, gif or none; ``ev.video_camera``;
     ``ev.video_seconds``) and, for a BVH clip, the physics pass on the clip's skeleton, from the
-    primary method's test trajectory ``traj`` (``q``, ``q_ref`` at ``hz``). Returns what
-    metrics.json keeps under ``outputs``."""
+    primary method's test trajectory ``traj`` (``q``, ``q_ref`` at ``hz``). ``terrain``: the
+    ground the trajectory was simulated on (a Terrain, or a list of them: the first, on which
+    the test's first start walked), a mesh in the GLB. Returns what metrics.json keeps under
+    ``outputs``."""
     from .glb import write_glb
     from .video import render_video
 
     log = log or (lambda s: print(s, file=sys.stderr))
     q, q_ref = np.asarray(traj["q"]), np.asarray(traj["q_ref"])
     res: dict = {}
-    res["glb"] = _timed("motion.glb", lambda: {"file": write_glb(art, q, out / "motion.glb", hz=hz, q_ref=q_ref,
-                                                                  title=title).name, "frames": int(len(q))}, log)
+    if isinstance(terrain, (list, tuple)):
+        terrain = terrain[0] if terrain else None
+    res["glb"] = _timed("motion.glb", lambda: {"file": write_glb(
+        art, q, out / "motion.glb", hz=hz, q_ref=q_ref, title=title,
+        terrain=None if terrain is None else terrain_mesh(terrain, np.concatenate([q, q_ref]))).name,
+        "frames": int(len(q)), **({"terrain": terrain.source} if terrain is not None else {})}, log)
     if ev.video != "none":
         name = f"preview.{ev.video}"
         res["video"] = _timed(name, lambda: {**render_video(art, q, q_ref, out / name, hz=hz, camera=ev.video_camera,

@@ -16,8 +16,13 @@ the full Jacobian of one substep. Reported per case: cosine similarity and large
 error between the analytic and finite-difference matrices, the norm of the analytic gradient
 and the count of NaN/Inf values in states and gradients.
 
-``diffwalk gradcheck [--format json]`` runs the cases and a stress test (random rollouts in
-float32 with perturbed start poses and random actions, checked for NaN/Inf).
+Terrain cases (``terrain_cases``) run the same problems on a heightfield
+(``diffwalk.sim.terrain``): ``walker_slope`` stands (weak drives) on a 5 degree incline
+rising across the walker's path, ``walker_rough`` marches in place on smooth noise of +-3 cm.
+
+``diffwalk gradcheck [--format json]`` runs the cases, the terrain cases (``--no-terrain``:
+not) and a stress test (random rollouts in float32 with perturbed start poses and random
+actions, checked for NaN/Inf).
 """
 
 from __future__ import annotations
@@ -354,6 +359,34 @@ def default_cases(horizons=(1, 8, 32, 60), directions: int = 6, seed: int = 0) -
     return results
 
 
+def terrain_cases(horizons=(1, 8, 32, 60), directions: int = 6, seed: int = 0) -> list[CaseResult]:
+    """the standing and stepping problems on terrain (see the module docstring)"""
+    from .terrain import Terrain, place_on
+
+    art = load_character("walker")
+    rng = np.random.default_rng(seed + 1)
+    slope = Terrain.generate(slope_deg=5.0, direction_deg=90.0, size_m=(4.0, 4.0), origin_m=(-2.0, -2.0),
+                             pixel_m=0.1)
+    rough = Terrain.generate(rough_m=0.03, feature_m=0.4, seed=seed, size_m=(4.0, 4.0), origin_m=(-2.0, -2.0),
+                             pixel_m=0.05, flat_start_m=-10.0)
+    results = []
+    rest_targets = np.zeros((max(horizons), art.dof_count))
+    step_targets = stepping_targets(art, max(horizons), 1.0 / PHYSICS_HZ)
+    for name, terrain in (("walker_slope", slope), ("walker_rough", rough)):
+        model = Model(art, dtype="float64", requires_grad=True, terrain=terrain)
+        q0 = place_on(terrain, art, art.rest_q(), clearance=0.0005)
+        for h in horizons:
+            if name == "walker_slope":
+                weak = rng.uniform(0.005, 0.05, size=(max(horizons), max(art.joint_count, 1)))
+                p = Problem(model, h, rest_targets + rng.uniform(-0.05, 0.05, size=rest_targets.shape), q0,
+                            np.zeros(art.dof_count), 3, rng, strength=weak)
+            else:
+                p = Problem(model, h, step_targets, q0, np.zeros(art.dof_count), 3, rng)
+            results += run_case(p, f"{name}/h{h}", directions=directions, seed=seed,
+                                tolerance=1e-3 if h <= 8 else 1e-2)
+    return results
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--format", choices=("text", "json"), default="text", help="output format")
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 8, 32, 60],
@@ -362,6 +395,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--stress-rollouts", type=int, default=1000,
                         help="random float32 rollouts checked for NaN/Inf (0: skip)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random states, actions and stress rollouts")
+    parser.add_argument("--no-terrain", action="store_true", help="skip the cases on terrain (slope, rough ground)")
     parser.add_argument("--device", default="cpu",
                         help="Warp device the simulator runs on (cpu, cuda:0); finite differences run there too")
 
@@ -376,6 +410,8 @@ def run(args) -> int:
         return 2
     with wp.ScopedDevice(device):
         results = default_cases(tuple(args.horizons), args.directions, args.seed)
+        if not args.no_terrain:
+            results += terrain_cases(tuple(args.horizons), args.directions, args.seed)
         if args.stress_rollouts > 0:
             results.append(stress(rollouts=args.stress_rollouts, steps=max(args.horizons), seed=args.seed))
     passed = all(r.passed for r in results)

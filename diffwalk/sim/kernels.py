@@ -6,7 +6,8 @@ One thread simulates one world. A substep does, in order:
 1. forward kinematics of the hinge chains and the motion subspace of every dof,
 2. body velocities and velocity-product accelerations,
 3. smooth ground contact: forces and their implicit (velocity) Jacobian as a spatial
-   6x6 "contact inertia" per body,
+   6x6 "contact inertia" per body (the plane z = 0, or the model's terrain: a heightfield
+   per world, ``terrain_kernels.py``),
 4. composite inertias (bodies + contact) and the mass matrix by CRBA, tree sparse,
 5. bias forces by RNEA with gravity and the contact forces as external forces,
 6. drives, joint limits, joint damping: explicit part into the right-hand side and their
@@ -31,7 +32,9 @@ once and then only accumulated with atomic adds) before it is read, within one k
 array stored by one kernel and accumulated by another breaks Warp's adjoint (the adjoint of a
 store zeroes the gradient of the element stored) — and loops over bodies and dofs run over
 index ranges, never over mutated locals. That is what Warp's reverse mode needs to replay
-dynamic loops correctly.
+dynamic loops correctly. And a ``continue`` skips the adjoint of everything its iteration did
+before it: it may only follow work without gradients (the plane's "too far" test; the terrain
+branch has none).
 """
 
 
@@ -42,6 +45,8 @@ import textwrap
 from types import SimpleNamespace
 
 import warp as wp
+
+from .terrain_kernels import make_terrain_funcs
 
 _OPTIONS = {"optimization_level": 3}
 
@@ -134,6 +139,9 @@ def _make_kernels(dtype, layout: str):
     vec3 = wp.types.vector(3, dtype)
     quat = wp.types.quaternion(dtype)
     mat33 = wp.types.matrix((3, 3), dtype)
+    tf = make_terrain_funcs(dtype)
+    vec4 = tf.vec4
+    terrain_contact = tf.terrain_contact
 
     @wp.func
     def softplus(x: dtype):
@@ -207,6 +215,13 @@ def _make_kernels(dtype, layout: str):
         cp_body: wp.array(dtype=int)
         cp_local: wp.array(dtype=vec3)
         cp_radius: wp.array(dtype=dtype)
+        terrain_heights: wp.array(dtype=dtype)
+        terrain_start: wp.array(dtype=int)
+        terrain_nx: wp.array(dtype=int)
+        terrain_ny: wp.array(dtype=int)
+        terrain_geo: wp.array(dtype=vec4)
+        terrain_top: wp.array(dtype=dtype)
+        terrain_count: int
         gravity: vec3
         contact_ke: dtype
         contact_width: dtype
@@ -327,6 +342,7 @@ def _make_kernels(dtype, layout: str):
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
         scale_in: wp.array2d(dtype=dtype),
+        terrain_in: wp.array(dtype=int),
         scr: ScratchData,
     ):
         """body inertias and RNEA body forces, contact, composite inertias, mass matrix (CRBA), right-hand side"""
@@ -369,38 +385,56 @@ def _make_kernels(dtype, layout: str):
             b = model.cp_body[i]
             R = wp.quat_to_matrix(scr.x_rot[w, b])
             xw = scr.x_pos[w, b] + R * model.cp_local[i]
-            depth = model.cp_radius[i] - xw[2]
-            if depth < -dtype(25.0) * model.contact_width:
-                # farther than 25 softplus widths: the force is below 1e-10 of k * width
-                scr.cp_force[w, i] = zero3
-                continue
-            r = xw - p0
-            uc = scr.v_lin[w, b] + wp.cross(scr.v_ang[w, b], r)
-            x = depth / model.contact_width
-            fs = ke_w * model.contact_width * softplus(x)
-            dfs = ke_w * sigmoid(x)
-            beta = dtype(10.0)
-            gz = dtype(1.0) - uc[2] / vd_w
-            damp = softplus(beta * gz) / beta
-            fn = fs * damp
-            kn = dfs * damp
-            cn = fs * sigmoid(beta * gz) / vd_w + model.h * kn
-            ut = vec3(uc[0], uc[1], dtype(0.0))
-            ct = mu_w * fn / wp.sqrt(wp.dot(ut, ut) + model.friction_eps * model.friction_eps)
-            # normal force predicted at the end of the step (-h kn u_z), friction with the current one
-            f = vec3(dtype(0.0), dtype(0.0), fn - model.h * kn * uc[2]) - ut * ct
-            scr.cp_force[w, i] = f
-            # external force enters RNEA with a minus sign
-            scr.f_ang[w, b] -= wp.cross(r, f)
-            scr.f_lin[w, b] -= f
-            # contact "inertia" h * G^T C G with G = [-[r]x, I], C = diag(ct, ct, cn) * h
-            ch = ct * model.h
-            C = mat33(ch, dtype(0.0), dtype(0.0), dtype(0.0), ch, dtype(0.0), dtype(0.0), dtype(0.0), cn * model.h)
-            Sr = wp.skew(r)
-            SrC = Sr * C
-            scr.c_ww[w, b] -= SrC * Sr
-            scr.c_wv[w, b] += SrC
-            scr.c_vv[w, b] += C
+            if model.terrain_count > 0:
+                # 3'. the world's terrain instead (terrain_kernels.py: the same law along its normal);
+                # no `continue` after differentiable work (Warp's adjoint would skip the iteration's)
+                rt = xw - p0
+                tt = wp.clamp(terrain_in[w], 0, model.terrain_count - 1)
+                ft, Ct = terrain_contact(model.terrain_heights, model.terrain_start[tt], model.terrain_nx[tt],
+                                         model.terrain_ny[tt], model.terrain_geo[tt], model.terrain_top[tt], xw,
+                                         scr.v_lin[w, b] + wp.cross(scr.v_ang[w, b], rt), model.cp_radius[i], ke_w,
+                                         model.contact_width, vd_w, mu_w, model.friction_eps, model.h)
+                scr.cp_force[w, i] = ft
+                scr.f_ang[w, b] -= wp.cross(rt, ft)
+                scr.f_lin[w, b] -= ft
+                Srt = wp.skew(rt)
+                SrCt = Srt * Ct
+                scr.c_ww[w, b] -= SrCt * Srt
+                scr.c_wv[w, b] += SrCt
+                scr.c_vv[w, b] += Ct
+            else:
+                depth = model.cp_radius[i] - xw[2]
+                if depth < -dtype(25.0) * model.contact_width:
+                    # farther than 25 softplus widths: the force is below 1e-10 of k * width
+                    scr.cp_force[w, i] = zero3
+                    continue
+                r = xw - p0
+                uc = scr.v_lin[w, b] + wp.cross(scr.v_ang[w, b], r)
+                x = depth / model.contact_width
+                fs = ke_w * model.contact_width * softplus(x)
+                dfs = ke_w * sigmoid(x)
+                beta = dtype(10.0)
+                gz = dtype(1.0) - uc[2] / vd_w
+                damp = softplus(beta * gz) / beta
+                fn = fs * damp
+                kn = dfs * damp
+                cn = fs * sigmoid(beta * gz) / vd_w + model.h * kn
+                ut = vec3(uc[0], uc[1], dtype(0.0))
+                ct = mu_w * fn / wp.sqrt(wp.dot(ut, ut) + model.friction_eps * model.friction_eps)
+                # normal force predicted at the end of the step (-h kn u_z), friction with the current one
+                f = vec3(dtype(0.0), dtype(0.0), fn - model.h * kn * uc[2]) - ut * ct
+                scr.cp_force[w, i] = f
+                # external force enters RNEA with a minus sign
+                scr.f_ang[w, b] -= wp.cross(r, f)
+                scr.f_lin[w, b] -= f
+                # contact "inertia" h * G^T C G with G = [-[r]x, I], C = diag(ct, ct, cn) * h
+                ch = ct * model.h
+                C = mat33(ch, dtype(0.0), dtype(0.0), dtype(0.0), ch, dtype(0.0), dtype(0.0), dtype(0.0), cn * model.h)
+                Sr = wp.skew(r)
+                SrC = Sr * C
+                scr.c_ww[w, b] -= SrC * Sr
+                scr.c_wv[w, b] += SrC
+                scr.c_vv[w, b] += C
 
         # 4-5. accumulate composite inertia and forces from the leaves to the root
         for kk in range(nb - 1):
@@ -557,13 +591,14 @@ def _make_kernels(dtype, layout: str):
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
         scale_in: wp.array2d(dtype=dtype),
+        terrain_in: wp.array(dtype=int),
         scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
     ):
         """one substep of world w: (q_in, qd_in) -> (q_out, qd_out)"""
         stage_kinematics(w, model, q_in, qd_in, scr)
-        stage_dynamics(w, model, q_in, qd_in, target_in, strength_in, tau_in, scale_in, scr)
+        stage_dynamics(w, model, q_in, qd_in, target_in, strength_in, tau_in, scale_in, terrain_in, scr)
         stage_solve(w, model, scr)
         stage_integrate(w, model, q_in, qd_in, scr, q_out, qd_out)
 
@@ -576,19 +611,20 @@ def _make_kernels(dtype, layout: str):
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
         scale_in: wp.array2d(dtype=dtype),
+        terrain_in: wp.array(dtype=int),
         scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
     ):
         w = wp.tid()
-        substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scale_in, scr, q_out, qd_out)
+        substep(w, model, q_in, qd_in, target_in, strength_in, tau_in, scale_in, terrain_in, scr, q_out, qd_out)
 
     # the differentiable stages as kernels with the stages' bodies inlined (a kernel calling a
     # wp.func replays the function's forward once more in its adjoint: inlining saves ~35 %);
     # kinematics and dynamics in one kernel (one launch less per substep and its adjoint)
     ns = dict(wp=wp, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, ModelData=ModelData, ScratchData=ScratchData,
               softplus=softplus, sigmoid=sigmoid, clamp_scale_sq=clamp_scale_sq,
-              quat_exp_local=quat_exp_local)
+              quat_exp_local=quat_exp_local, terrain_contact=terrain_contact)
     kinematics_dynamics_kernel = _inline_kernel([stage_kinematics, stage_dynamics], ns, dtype)
     integrate_kernel = _inline_kernel([stage_integrate], ns, dtype)
 
@@ -678,6 +714,7 @@ def _make_kernels(dtype, layout: str):
         strength_in: wp.array2d(dtype=dtype),
         tau_in: wp.array2d(dtype=dtype),
         scale_in: wp.array2d(dtype=dtype),
+        terrain_in: wp.array(dtype=int),
         scr: ScratchData,
         q_out: wp.array2d(dtype=dtype),
         qd_out: wp.array2d(dtype=dtype),
@@ -696,11 +733,13 @@ def _make_kernels(dtype, layout: str):
             qd_tmp[w, i] = qd_in[w, i]
         for s in range(substeps):
             if s % 2 == 0:
-                substep(w, model, q_tmp, qd_tmp, target_in, strength_in, tau_in, scale_in, scr, q_out, qd_out)
+                substep(w, model, q_tmp, qd_tmp, target_in, strength_in, tau_in, scale_in, terrain_in, scr, q_out,
+                        qd_out)
                 if record != 0:
                     accumulate_effort(w, model, strength_in, scr, qd_out, effort_out)
             else:
-                substep(w, model, q_out, qd_out, target_in, strength_in, tau_in, scale_in, scr, q_tmp, qd_tmp)
+                substep(w, model, q_out, qd_out, target_in, strength_in, tau_in, scale_in, terrain_in, scr, q_tmp,
+                        qd_tmp)
                 if record != 0:
                     accumulate_effort(w, model, strength_in, scr, qd_tmp, effort_out)
         if substeps % 2 == 0:
@@ -710,7 +749,8 @@ def _make_kernels(dtype, layout: str):
                 qd_out[w, i] = qd_tmp[w, i]
 
     return SimpleNamespace(
-        layout=layout, dtype=dtype, vec3=vec3, quat=quat, mat33=mat33, step=step_kernel, multi_step=multi_step_kernel,
+        layout=layout, dtype=dtype, vec3=vec3, vec4=vec4, quat=quat, mat33=mat33, step=step_kernel,
+        multi_step=multi_step_kernel,
         kinematics_dynamics=kinematics_dynamics_kernel, solve=solve_kernel,
         solve_adjoint=solve_adjoint_kernel, integrate=integrate_kernel,
         ModelData=ModelData, ScratchData=ScratchData, accumulate_effort=accumulate_effort,

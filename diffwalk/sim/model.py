@@ -19,6 +19,7 @@ import warp._src.context as _wp_context
 
 from ..character.articulation import Articulation, contact_points
 from .kernels import make_kernels
+from .terrain import Terrain, TerrainSet
 
 _cpu_args_structs = getattr(_wp_context, "_build_cpu_args_structs", None)
 """Warp's packing of a CPU launch's arguments, which ``Launch.launch`` repeats at every call
@@ -67,10 +68,15 @@ class Model:
     Parameters that gradients may be taken with respect to (``requires_grad=True``):
     ``body_mass`` (inertias scale with it: the shape stays, the density changes),
     ``dof_stiffness`` and ``dof_drive_damping`` (drive gains).
+
+    ``terrain``: the ground, a :class:`~diffwalk.sim.terrain.Terrain` or several (a
+    ``TerrainSet``; each world stands on the one ``Control.terrain`` names); None: the plane
+    z = 0 (the kernels' original contact code, unchanged).
     """
 
     def __init__(self, art: Articulation, *, options: SimOptions | None = None, dtype: str = "float32",
-                 device: str | None = None, requires_grad: bool = False, layout: str | None = None):
+                 device: str | None = None, requires_grad: bool = False, layout: str | None = None,
+                 terrain: "Terrain | TerrainSet | list[Terrain] | None" = None):
         if dtype not in DTYPES:
             raise ValueError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
         self.articulation = art
@@ -152,6 +158,19 @@ class Model:
         self.cp_local = arr(cl.astype(nf), k.vec3)
         self.cp_radius = arr(cr.astype(nf), self.dtype)
         self._np_dtype = nf
+        ts = None if terrain is None else (terrain if isinstance(terrain, TerrainSet) else TerrainSet(terrain))
+        self.terrain = ts
+        """the terrains (``TerrainSet``) or None (the plane z = 0)"""
+        self.terrain_count = 0 if ts is None else len(ts)
+        self.terrain_heights = arr(ts.heights.astype(nf) if ts else np.zeros(1, nf), self.dtype)
+        """every terrain's padded height grid, flattened [m]"""
+        self.terrain_start = arr(ts.start if ts else np.zeros(1, np.int32), int)
+        self.terrain_nx = arr(ts.nx if ts else np.full(1, 2, np.int32), int)
+        self.terrain_ny = arr(ts.ny if ts else np.full(1, 2, np.int32), int)
+        self.terrain_geo = arr(ts.geo.astype(nf) if ts else np.array([[0, 0, 1, 1]], nf), k.vec4)
+        """per terrain (x0, y0, 1/dx, 1/dy) [m, m, 1/m, 1/m]"""
+        self.terrain_top = arr(ts.top.astype(nf) if ts else np.zeros(1, nf), self.dtype)
+        """per terrain an upper bound of its height [m]"""
 
     # ------------------------------------------------------------------------------------
     def effort(self, world_count: int = 1) -> wp.array:
@@ -173,7 +192,8 @@ class Model:
         z = lambda *s: wp.zeros(s, dtype=self.dtype, device=self.device, requires_grad=rg)  # noqa: E731
         c = Control(target=z(world_count, self.dof_count), strength=z(world_count, max(self.joint_count, 1)),
                     tau=z(world_count, self.dof_count),
-                    scale=wp.ones((world_count, SCALE_COUNT), dtype=self.dtype, device=self.device))
+                    scale=wp.ones((world_count, SCALE_COUNT), dtype=self.dtype, device=self.device),
+                    terrain=wp.zeros(world_count, dtype=int, device=self.device))
         c.strength.fill_(1.0)
         return c
 
@@ -221,11 +241,16 @@ class Control:
     """per-world factors (see ``SCALES``): body masses (inertias scale with them), ground contact
     stiffness, ground contact damping, friction coefficient; shape (world_count, 4), ones for the
     model as it is (domain randomisation sets them per world; not differentiated)"""
+    terrain: wp.array | None = None
+    """per world the index of its terrain in the model's ``TerrainSet`` (clamped to it; unused
+    without a terrain); int, shape (world_count,), zeros by default"""
 
     def __post_init__(self):
         if self.scale is None:
             self.scale = wp.ones((self.target.shape[0], SCALE_COUNT), dtype=self.target.dtype,
                                  device=self.target.device)
+        if self.terrain is None:
+            self.terrain = wp.zeros(self.target.shape[0], dtype=int, device=self.target.device)
 
     @property
     def world_count(self) -> int:
@@ -358,14 +383,14 @@ class _TapedStep:
                              adj_inputs=list(adj_inputs or ()), adj_outputs=list(adj_outputs),
                              adjoint=adj_inputs is not None, record_cmd=True)
 
-        kd = [md, a.q, a.qd, c.target, c.strength, c.tau, c.scale, sd]
+        kd = [md, a.q, a.qd, c.target, c.strength, c.tau, c.scale, c.terrain, sd]
         integ_in, integ_out = [md, a.q, a.qd, sd], [b.q, b.qd]
         fwd = [rec(k.kinematics_dynamics, kd), rec(k.solve, [md, sd]), rec(k.integrate, integ_in, integ_out)]
         adj = [
             rec(k.integrate, integ_in, integ_out, [mda, g(a.q), g(a.qd), sda], [g(b.q), g(b.qd)]),
             rec(k.solve_adjoint, [md, sd, g(scratch.dqd), g(scratch.rhs), g(scratch.hdiag), g(scratch.hoff), ybuf]),
             rec(k.kinematics_dynamics, kd, (), [mda, g(a.q), g(a.qd), g(c.target), g(c.strength), g(c.tau), None,
-                                                 sda]),
+                                                 None, sda]),
         ]
         self.key = key
         self.launches = (fwd, adj)
@@ -419,8 +444,10 @@ class Simulator:
                          "body_dof_start", "body_dof_count", "dof_body", "dof_axis", "dof_anchor", "dof_lower",
                          "dof_upper", "dof_armature", "dof_damping", "dof_stiffness", "dof_drive_damping",
                          "dof_joint", "dof_anc_start", "dof_anc_count", "dof_anc", "joint_max_force", "joint_body",
-                         "cp_body", "cp_local", "cp_radius"):
+                         "cp_body", "cp_local", "cp_radius", "terrain_heights", "terrain_start", "terrain_nx",
+                         "terrain_ny", "terrain_geo", "terrain_top"):
                 setattr(sd, name, getattr(m, name))
+            sd.terrain_count = int(m.terrain_count)
             sd.gravity = m.kernels.vec3(*o.gravity)
             sd.contact_ke = T(o.contact_stiffness)
             sd.contact_width = T(o.contact_width)
@@ -458,7 +485,7 @@ class Simulator:
             scratch = self.scratch(W, state_in.q.requires_grad)
         tape = _active_tape()
         arrays = (state_in.q, state_in.qd, state_out.q, state_out.qd, control.target, control.strength, control.tau,
-                  control.scale)
+                  control.scale, control.terrain)
         if tape is not None and not scratch.requires_grad:
             if any(a.grad is not None for a in arrays):
                 raise ValueError("Simulator.step on a tape needs a Scratch with requires_grad=True")
@@ -466,10 +493,10 @@ class Simulator:
         if tape is None:
             wp.launch(m.kernels.step, dim=W, device=m.device,
                       inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength,
-                              control.tau, control.scale, scratch.data],
+                              control.tau, control.scale, control.terrain, scratch.data],
                       outputs=[state_out.q, state_out.qd])
             return scratch
-        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays[:-1]))
+        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays[:-2]))
         rec = scratch._taped
         if rec is None or rec.key != key:
             rec = scratch._taped = _TapedStep(self, key, state_in, state_out, control, scratch, dt)
@@ -486,8 +513,8 @@ class Simulator:
         if not scratch.requires_grad:
             raise ValueError("Simulator.record needs a Scratch with requires_grad=True")
         arrays = (state_in.q, state_in.qd, state_out.q, state_out.qd, control.target, control.strength, control.tau,
-                  control.scale)
-        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays[:-1]))
+                  control.scale, control.terrain)
+        key = (dt, *map(id, arrays), *(id(a.grad) for a in arrays[:-2]))
         rec = scratch._taped
         if rec is None or rec.key != key:
             rec = scratch._taped = _TapedStep(self, key, state_in, state_out, control, scratch, dt)
@@ -520,7 +547,8 @@ class Simulator:
         wp.launch(
             m.kernels.multi_step, dim=W, device=m.device, block_dim=self.block_dim,
             inputs=[self._model_data(dt), state_in.q, state_in.qd, control.target, control.strength, control.tau,
-                    control.scale, scratch.data, state_out.q, state_out.qd, tmp.q, tmp.qd, int(substeps),
+                    control.scale, control.terrain, scratch.data, state_out.q, state_out.qd, tmp.q, tmp.qd,
+                    int(substeps),
                     effort if record else self._scratch[("no_effort", W)], int(record)],
         )
 

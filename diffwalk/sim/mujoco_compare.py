@@ -4,7 +4,9 @@
 - trajectories without contact: passive (free fall with spinning, limbs swinging under
   gravity and joint damping) at the same timestep with MuJoCo's Euler integrator, and with
   drives at a small timestep where both converge to the same continuous motion,
-- outcomes with ground contact: standing on drives and falling without them.
+- outcomes with ground contact: standing on drives and falling without them, on the plane
+  and on a terrain (``compare_contact(..., terrain=)``: MuJoCo gets an ``<hfield>`` of the
+  terrain's grid, the character starts on it with its lowest point touching).
 
 How the contact models differ: diffwalk's ground contact is a smooth penalty (a softplus
 spring of 1e5 N/m per contact sphere or box corner, Hunt-Crossley damping, regularised
@@ -72,8 +74,8 @@ def unlimited(art: Articulation) -> Articulation:
 
 
 def _ours(art: Articulation, q0, qd0, h: float, steps: int, targets=None, options=None, strength=1.0,
-          record_every: int | None = None):
-    model = Model(art, options=options, dtype="float64")
+          record_every: int | None = None, terrain=None):
+    model = Model(art, options=options, dtype="float64", terrain=terrain)
     sim = Simulator(model)
     a, b = model.state(1), model.state(1)
     a.q.assign(q0[None])
@@ -160,9 +162,15 @@ def compare_drives(art: Articulation, seconds: float = 1.0, h: float = 1e-4, see
 
 
 def compare_contact(art: Articulation, scenario: str, seconds: float = 2.0, h: float = 1.0 / 600.0,
-                    h_mujoco: float = 5e-4) -> dict:
-    """standing on drives, or falling without them (pushed backwards): root heights after ``seconds``"""
+                    h_mujoco: float = 5e-4, terrain=None) -> dict:
+    """standing on drives, or falling without them (pushed backwards): root heights after
+    ``seconds``, on the plane z = 0 or on ``terrain`` (a Terrain; then also the root's height
+    above the ground under it and the horizontal distance of the two roots)"""
     q0 = art.rest_q()
+    if terrain is not None:
+        from .terrain import place_on
+
+        q0 = place_on(terrain, art, q0)
     qd0 = np.zeros(art.dof_count)
     if scenario == "standing":
         strength, drives, ctrl = 1.0, "position", np.zeros(int(np.count_nonzero(art.dof_joint >= 0)))
@@ -171,12 +179,35 @@ def compare_contact(art: Articulation, scenario: str, seconds: float = 2.0, h: f
         qd0[4] = -1.0  # tipping backwards about the left axis
     else:
         raise ValueError(f"scenario must be 'standing' or 'falling', got {scenario!r}")
-    ours, st = _ours(art, q0, qd0, h, int(round(seconds / h)), strength=strength)
-    mj, md = _mujoco(export_mjcf(art, timestep=h_mujoco, integrator="implicitfast", drives=drives), q0, qd0,
-                     int(round(seconds / h_mujoco)), ctrl=ctrl)
+    ours, st = _ours(art, q0, qd0, h, int(round(seconds / h)), strength=strength, terrain=terrain)
+    mj, md = _mujoco(export_mjcf(art, timestep=h_mujoco, integrator="implicitfast", drives=drives, terrain=terrain),
+                     q0, qd0, int(round(seconds / h_mujoco)), ctrl=ctrl)
     z_ours, z_mj = float(ours[-1, 2]), float(mj[-1, 2])
-    return {"scenario": scenario, "seconds": seconds, "root_height_ours": z_ours, "root_height_mujoco": z_mj,
-            "difference_m": abs(z_ours - z_mj)}
+    out = {"scenario": scenario, "seconds": seconds, "root_height_ours": z_ours, "root_height_mujoco": z_mj,
+           "difference_m": abs(z_ours - z_mj)}
+    if terrain is not None:
+        g_ours = float(terrain.height(ours[-1, 0], ours[-1, 1]))
+        out.update(terrain=terrain.source, root_above_ground_ours=z_ours - g_ours,
+                   root_above_ground_mujoco=z_mj - float(terrain.height(mj[-1, 0], mj[-1, 1])),
+                   horizontal_distance_m=float(np.linalg.norm(ours[-1, :2] - mj[-1, :2])))
+    return out
+
+
+def comparison_terrains() -> dict:
+    """the terrains of the hfield cross-check, 4 m x 4 m around the start, sampled every 2 cm
+    (there MuJoCo's piecewise-linear heightfield and diffwalk's bicubic one differ by well under
+    0.1 mm): ``bumps``, smooth noise of +-2 cm with features of about 1.5 m (seed 0), and
+    ``plateau``, a level disc 10 cm high of radius 0.7 m falling smoothly to 0 at 1.5 m"""
+    from .terrain import Terrain
+
+    x = np.arange(-2.0, 2.0 + 1e-9, 0.02)
+    r = np.hypot(*np.meshgrid(x, x))
+    u = np.clip((r - 0.7) / 0.8, 0.0, 1.0)
+    return {
+        "bumps": Terrain.generate(rough_m=0.02, feature_m=1.5, seed=0, size_m=(4.0, 4.0), origin_m=(-2.0, -2.0),
+                                  pixel_m=0.02, flat_start_m=-10.0),
+        "plateau": Terrain(0.1 * (1.0 - u * u * (3.0 - 2.0 * u)), 0.02, 0.02, -2.0, -2.0, source="plateau"),
+    }
 
 
 def main() -> None:
@@ -184,6 +215,7 @@ def main() -> None:
 
     wp.config.log_level = wp.LOG_WARNING
     out = {}
+    terrains = comparison_terrains()
     for name in ("walker", "ybot", "humanoid3d"):
         art = load_character(name)
         out[name] = {
@@ -193,6 +225,9 @@ def main() -> None:
             "standing": compare_contact(art, "standing"),
             "falling": compare_contact(art, "falling"),
         }
+        for tname, t in terrains.items():
+            for scenario in ("standing", "falling"):
+                out[name][f"{scenario}_{tname}"] = compare_contact(art, scenario, terrain=t)
     print(json.dumps(out, indent=1))
 
 

@@ -48,6 +48,13 @@ from pathlib import Path
 from ..errors import UsageError
 from ..rundir import is_temp, jsonable, make_run_dir, resume_run_dir, write_json
 
+QUICK_INTERVALS = 10
+"""``--quick``: the collocation mesh's intervals at most (per half cycle; the full cycle has twice)"""
+QUICK_TOL = 1e-4
+"""``--quick``: IPOPT's tolerance at least"""
+QUICK_SECONDS = 180.0
+"""``--quick``: the solver's wall-clock budget at most [s] (collocation and shooting)"""
+
 RECORD = "problem.json"
 """the run directory's record of the problem it solves (what ``--resume`` checks)"""
 
@@ -74,6 +81,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--hessian", default=None, help="override solver.hessian (exact | limited-memory)")
     parser.add_argument("--warm-start", dest="warm_start", default=None, choices=("clip", "standing"),
                         help="override warm_start.source")
+    parser.add_argument("--quick", action="store_true",
+                        help="a short solve to try a problem (a few minutes at most): collocation on a coarser mesh "
+                             f"(at most {QUICK_INTERVALS} intervals) to tol {QUICK_TOL:g} within {QUICK_SECONDS:.0f} s; "
+                             f"shooting within {QUICK_SECONDS:.0f} s")
     parser.add_argument("--no-replay", action="store_true", help="skip the Warp replay")
     parser.add_argument("--verbose", "-v", action="store_true", help="IPOPT's iteration log")
 
@@ -170,6 +181,8 @@ def shooting_changes(prob, args, where):
             changes["method"] = "multiple_shooting"
     if args.max_seconds is not None:
         changes["solver.max_seconds"] = args.max_seconds
+    if getattr(args, "quick", False):
+        changes["solver.max_seconds"] = min(changes.get("solver.max_seconds", prob.solver.max_seconds), QUICK_SECONDS)
     for k in ("intervals", "hessian", "warm_start"):
         if getattr(args, k) is not None:
             raise ProblemError(f"{where}: --{k.replace('_', '-')} is an option of collocation problems, "
@@ -245,13 +258,8 @@ class _Bar:
             self.bar.close()
 
 
-def _run_collocation(prob, args) -> int:
-    from .problem import ProblemError
-    from .runner import run_problem
-
-    if args.algorithm is not None or args.segments is not None or args.max_seconds is not None:
-        raise ProblemError(f"{args.problem}: --algorithm, --segments and --max-seconds are options of shooting "
-                           "problems, not of collocation")
+def collocation_changes(prob, args) -> dict:
+    """the command line's overrides of a collocation problem (``--quick`` last: it only lowers)"""
     changes = {}
     if args.intervals is not None:
         changes["mesh.intervals"] = args.intervals
@@ -263,6 +271,21 @@ def _run_collocation(prob, args) -> int:
         changes["warm_start.source"] = args.warm_start
     if args.verbose:
         changes["solver.print_level"] = 5
+    if getattr(args, "quick", False):
+        changes["mesh.intervals"] = min(changes.get("mesh.intervals", prob.mesh.intervals), QUICK_INTERVALS)
+        changes["solver.tol"] = max(prob.solver.tol, QUICK_TOL)
+        changes["solver.max_seconds"] = min(prob.solver.max_seconds, QUICK_SECONDS)
+    return changes
+
+
+def _run_collocation(prob, args) -> int:
+    from .problem import ProblemError
+    from .runner import run_problem
+
+    if args.algorithm is not None or args.segments is not None or args.max_seconds is not None:
+        raise ProblemError(f"{args.problem}: --algorithm, --segments and --max-seconds are options of shooting "
+                           "problems, not of collocation")
+    changes = collocation_changes(prob, args)
     if changes:
         prob = _checked(prob.replace(**changes), args.problem)
     # everything that can be wrong with the input is found before the run directory exists

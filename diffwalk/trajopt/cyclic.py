@@ -7,6 +7,10 @@ spread linearly over the cycle, as playback does), and evaluates the OCP coordin
 (Euler root, :mod:`diffwalk.trajopt.gaitmodel`) at any time: ``p(t + period) = p(t) + stride``.
 It also finds the touchdowns of the feet from the reference's contact labels, which give the
 clip's foot-switch period.
+
+:func:`reversed_reference` plays a reference backwards in time; ``CyclicMotion(ref,
+backwards=True)`` then faces the motion along +x while it travels along -x (a forward walk
+played backwards is a backward walk facing forward, its stride negative).
 """
 
 from __future__ import annotations
@@ -17,28 +21,41 @@ from ..motion.reference import Reference
 from .gaitmodel import q_to_p
 
 
+def reversed_reference(ref: Reference) -> Reference:
+    """``ref`` played backwards in time: frame i is frame ``T - 1 - i``, velocities negated,
+    contacts reversed (a loop stays a loop: its last frame is the first of the next cycle)"""
+    return Reference(character=ref.character, q=np.array(ref.q)[::-1], qd=-np.array(ref.qd)[::-1],
+                     body_pos=np.array(ref.body_pos)[::-1], contacts=np.array(ref.contacts)[::-1],
+                     contact_bodies=ref.contact_bodies, fps=ref.fps, phase=None, loop=ref.loop,
+                     source=f"{ref.source} (reversed)", info=dict(ref.info))
+
+
 class CyclicMotion:
-    def __init__(self, ref: Reference, feet: tuple[str, ...] = ("foot_l", "foot_r")):
+    def __init__(self, ref: Reference, feet: tuple[str, ...] = ("foot_l", "foot_r"), backwards: bool = False):
         self.reference = ref
         p = q_to_p(np.array(ref.q))
         n = len(p) - 1
         if n < 4:
             raise ValueError(f"{ref.source}: a cycle needs at least 5 frames")
         self.period = n / ref.fps
-        # heading: rotate so that the cycle's displacement is along +x
+        # heading: rotate so that the cycle's displacement is along +x (backwards: along -x)
         disp = p[-1, :2] - p[0, :2]
         heading = float(np.arctan2(disp[1], disp[0]))
+        if backwards:
+            heading += np.pi
         c, s = np.cos(-heading), np.sin(-heading)
         xy = (p[:, :2] - p[0, :2]) @ np.array([[c, -s], [s, c]]).T
         p[:, :2] = xy
         p[:, 3] -= heading
+        p[:, 3] -= 2 * np.pi * np.round(np.mean(p[:, 3]) / (2 * np.pi))  # facing near yaw 0, not 2 pi off
         # seam: everything but x is made periodic (the mismatch spread over the cycle)
         s_lin = np.arange(n + 1) / n
         mismatch = p[0] - p[-1]
         mismatch[0] = 0.0
         p = p + s_lin[:, None] * mismatch[None]
         self.stride = float(p[-1, 0] - p[0, 0])
-        """forward displacement per cycle [m]"""
+        """forward displacement per cycle [m] (negative backwards)"""
+        self.backwards = backwards
         self.speed = self.stride / self.period
         self.heading = heading
         self._p = p[:-1]  # one period, n frames

@@ -1,4 +1,5 @@
-"""Periodic gait by direct collocation: a half cycle, mirrored onto the other half.
+"""Periodic gait by direct collocation: a half cycle, mirrored onto the other half (or the
+full cycle, ``symmetry: none``).
 
 The script of the problem, in CasADi's fixed sections (DESIGN.md example 9):
 
@@ -23,14 +24,23 @@ limits(q, v) + J_c^T f`` at every dynamics point, with ``f`` the simulator's smo
 ``dp/dt = kinematics(p, v)`` and ``dv/dt = a`` (:mod:`diffwalk.trajopt.collocation`).
 
 **Path constraints**: joint limits (the character's, a margin inside), torque bounds (the
-drive force limit), contact points other than the soles above the contact cut-off.
+drive force limit), contact points other than the soles above the contact cut-off, optionally
+the contact-timing template (``limits.swing_clearance``, ``stance_height``) and a smallest
+sideways gap between the feet (``limits.foot_gap``).
 
-**Boundary conditions**: ``p(T) = M p(0) + (speed T, 0, ...)``, ``v(T) = M v(0)`` (and, for the
-schemes with controls at both ends, ``u(T) = M u(0)``) with ``M`` the left/right mirror
+**Boundary conditions**: ``p(T) = M p(0) + (vx T, vy T, 0, ...)``, ``v(T) = M v(0)`` (and, for
+the schemes with controls at both ends, ``u(T) = M u(0)``) with ``M`` the left/right mirror
 (:mod:`diffwalk.trajopt.mirror`): the second half cycle is the first one mirrored, the cycle is
-periodic and its average speed is ``speed``; ``x(0) = 0``.
+periodic and its average velocity is the problem's ``(vx, 0)``; ``x(0) = 0``. With
+``symmetry: none`` (a sideways velocity) the variables span the full cycle (both steps, twice
+the mesh intervals, ``T`` the period), ``M`` is the identity, ``x(0) = y(0) = 0``, and the
+quadrature mean of the root's yaw over the cycle is zero: the character faces the heading
+frame's x axis while it travels along ``(vx, vy)`` (the mirrored cycle's mean yaw is zero by
+its symmetry). The contact-timing limits then hold in each half cycle, the feet swapped in the
+second.
 
-**Initial guess**: a retargeted clip or the standing pose (:mod:`diffwalk.trajopt.warmstart`).
+**Initial guess**: a retargeted clip (played backwards for a backward walk), the standing pose,
+or the standing pose with the feet stepping (:mod:`diffwalk.trajopt.warmstart`).
 
 **Solve**: IPOPT with MUMPS. The constraints are linear in the variables and in the values of
 one *point function* per dynamics point (every nonlinear term: the dynamics residual, the
@@ -91,7 +101,7 @@ class GaitSolution:
     problem: GaitProblem
     scheme: Scheme
     T: float
-    """half period [s]"""
+    """half period [s] (the foot-switch period; the optimised span is ``segments`` of them)"""
     tau: np.ndarray
     """normalised times of the points, (points,)"""
     P: np.ndarray
@@ -111,10 +121,18 @@ class GaitSolution:
     z: np.ndarray = field(repr=False, default=None)
     lam_g: np.ndarray = field(repr=False, default=None)
     lam_x: np.ndarray = field(repr=False, default=None)
+    segments: int = 1
+    """half cycles the variables span: 1 (a mirrored half cycle) or 2 (the full cycle,
+    ``symmetry: none``); ``tau`` and the points' columns run over that span"""
+
+    @property
+    def mirrored(self) -> bool:
+        return self.segments == 1
 
     @property
     def stride(self) -> float:
-        return float(self.P[0, -1] - self.P[0, 0])
+        """forward displacement per half cycle [m]"""
+        return float(self.P[0, -1] - self.P[0, 0]) / self.segments
 
 
 class GaitOCP:
@@ -132,8 +150,14 @@ class GaitOCP:
         self.clip_start = clip_start
         self.extra_ipopt = {}
         """further IPOPT options (experiments)"""
+        self.mirrored = pr.mirrored()
+        self.segments = 1 if self.mirrored else 2
+        """half cycles the variables span (the full cycle without the mirror)"""
+        if not self.mirrored:
+            self.mirror = MirrorMap.identity(model.nv)
+        self.velocity = pr.travel_velocity()
         m = pr.mesh
-        self.scheme = Scheme(m.method, m.intervals, m.degree)
+        self.scheme = Scheme(m.method, m.intervals * self.segments, m.degree)
         self.t_build = time.perf_counter()
         self._bounds()
         self._build()
@@ -163,13 +187,19 @@ class GaitOCP:
         margin = np.deg2rad(lim.joint_margin_deg)
         t_lo, t_hi = self.half_period_bounds()
         self.T_bounds = (t_lo, t_hi)
-        stride_hi = pr.speed * t_hi
+        """bounds of the half period [s] (the variable T spans ``segments`` half periods)"""
+        vx, vy = self.velocity
+        seg = self.segments
+        dx_hi, dy_hi = vx * seg * t_hi, vy * seg * t_hi  # the largest displacement of the span
         tilt = np.deg2rad(lim.root_tilt_deg)
-        p_lo = np.concatenate([[-0.3, -0.3, lim.root_height[0], -tilt, -tilt, -tilt], art.dof_lower[6:] + margin])
-        p_hi = np.concatenate([[stride_hi + 0.3, 0.3, lim.root_height[1], tilt, tilt, tilt], art.dof_upper[6:] - margin])
-        v_hi = np.concatenate([[pr.speed + 3.0, 2.0, 2.0, 6.0, 6.0, 6.0], np.full(nh, lim.hinge_speed)])
+        p_lo = np.concatenate([[min(0.0, dx_hi) - 0.3, min(0.0, dy_hi) - 0.3, lim.root_height[0], -tilt, -tilt, -tilt],
+                               art.dof_lower[6:] + margin])
+        p_hi = np.concatenate([[max(0.0, dx_hi) + 0.3, max(0.0, dy_hi) + 0.3, lim.root_height[1], tilt, tilt, tilt],
+                               art.dof_upper[6:] - margin])
+        v_hi = np.concatenate([[vx + 3.0, vy + 2.0, 2.0, 6.0, 6.0, 6.0], np.full(nh, lim.hinge_speed)])
         v_lo = -v_hi.copy()
-        v_lo[0] = pr.speed - 3.0
+        v_lo[0] = vx - 3.0
+        v_lo[1] = vy - 2.0
         a_hi = np.concatenate([[60.0, 60.0, 120.0, 200.0, 200.0, 200.0], np.full(nh, 1000.0)])
         fmax = np.array([art.joint_max_force[art.dof_joint[d]] * lim.max_strength if art.dof_joint[d] >= 0 else 0.0
                          for d in range(6, nv)])
@@ -177,10 +207,12 @@ class GaitOCP:
         if np.any(u_hi <= 0):
             raise ValueError(f"{art.name}: the problem needs every hinge driven")
         self.u_bound = u_hi
-        blocks = [Block("T", 1, 1, np.array([t_lo]), np.array([t_hi]))]
+        blocks = [Block("T", 1, 1, np.array([seg * t_lo]), np.array([seg * t_hi]))]
         P_lo = np.tile(p_lo[:, None], (1, S.points))
         P_hi = np.tile(p_hi[:, None], (1, S.points))
         P_lo[0, 0] = P_hi[0, 0] = 0.0  # x(0) = 0
+        if not self.mirrored:  # the mirror pins the lateral position; without it, y(0) = 0
+            P_lo[1, 0] = P_hi[1, 0] = 0.0
         blocks.append(Block("P", nv, S.points, P_lo, P_hi))
         blocks.append(Block("V", nv, S.points, np.tile(v_lo[:, None], (1, S.points)),
                             np.tile(v_hi[:, None], (1, S.points))))
@@ -273,14 +305,26 @@ class GaitOCP:
             part("clearance", md.clearance(p)[[int(i) for i in sel]])
         lim = self.problem.limits
         feet = {}  # sole heights of the contact-timing limits: name -> foot
-        if lim.swing_clearance > 0:
-            feet["swing"] = self.swing_foot()
-        if lim.stance_height is not None:
-            feet["stance"] = self.leading_foot()
+        if self.mirrored:
+            if lim.swing_clearance > 0:
+                feet["swing"] = self.swing_foot()
+            if lim.stance_height is not None:
+                feet["stance"] = self.leading_foot()
+        elif lim.swing_clearance > 0 or lim.stance_height is not None:
+            # the full cycle: both feet swing and stand, one in each half
+            feet["sole_lead"] = self.leading_foot()
+            feet["sole_swing"] = self.swing_foot()
         for name, foot in feet.items():
             pts = np.nonzero(md.contact_foot == foot)[0]
             r = ca.DM(md.dyn.cp_radius[md.contact_index[pts]])
             part(name, md.contact_points(p, ca.DM.zeros(nv))[0][[int(i) for i in pts], 2] - r)
+        if lim.foot_gap is not None and len(md.contact_feet) == 2:
+            # every left sole point's y minus every right one's (radii off): the gap between the feet
+            y = md.contact_points(p, ca.DM.zeros(nv))[0][:, 1]
+            rad = md.dyn.cp_radius[md.contact_index]
+            left = np.nonzero(md.contact_foot == md.left_foot)[0]
+            right = np.nonzero(md.contact_foot != md.left_foot)[0]
+            part("foot_gap", ca.vertcat(*[y[int(i)] - rad[i] - y[int(j)] - rad[j] for i in left for j in right]))
         self.q_rows = rows
         Q = ca.vertcat(*parts)
         xT = ca.vertcat(xs, T)
@@ -316,21 +360,40 @@ class GaitOCP:
         add("defect_p", S.defects(P, Q[r["Tdp"][0]:r["Tdp"][1], :], 1.0 / S.N), self.p_scale)
         add("defect_v", S.defects(V, Q[r["Ta"][0]:r["Ta"][1], :], 1.0 / S.N), self.v_scale)
         ex = np.zeros(nv)
-        ex[0] = pr.speed
-        add("mirror_p", ca.mtimes(ca.DM(M.matrix_p()), P[:, 0]) + ca.DM(ex) * T - P[:, -1], self.p_scale)
-        add("mirror_v", ca.mtimes(ca.DM(M.matrix_v()), V[:, 0]) - V[:, -1], self.v_scale)
+        ex[0], ex[1] = self.velocity
+        kind = "mirror" if self.mirrored else "periodic"
+        add(f"{kind}_p", ca.mtimes(ca.DM(M.matrix_p()), P[:, 0]) + ca.DM(ex) * T - P[:, -1], self.p_scale)
+        add(f"{kind}_v", ca.mtimes(ca.DM(M.matrix_v()), V[:, 0]) - V[:, -1], self.v_scale)
         if all_dyn:
-            add("mirror_u", ca.mtimes(ca.DM(M.matrix_u()), U[:, 0]) - U[:, -1], self.u_scale)
+            add(f"{kind}_u", ca.mtimes(ca.DM(M.matrix_u()), U[:, 0]) - U[:, -1], self.u_scale)
+        if not self.mirrored:  # the mean heading (quadrature over the cycle) is the x axis
+            add("heading", ca.mtimes(P[3, :], ca.DM(S.weights_all)), self.p_scale[3])
         c0, c1 = r.get("clearance", (0, 0))
         if c1 > c0:
             lo = max(pr.limits.clearance, md.cutoff)
             add("clearance", Q[c0:c1, :], 0.1, lo, np.inf)
         lim = pr.limits
-        for name, (t0, t1), lo, hi in (("swing", lim.swing_window, lim.swing_clearance, np.inf),
-                                       ("stance", lim.stance_window, -np.inf, lim.stance_height)):
-            cols = [j for j, i in enumerate(S.dyn) if t0 <= S.tau[i] <= t1]
-            if name in r and cols:
-                add(name, Q[r[name][0]:r[name][1], cols], 0.1, lo, hi)
+        if "foot_gap" in r:
+            add("foot_gap", Q[r["foot_gap"][0]:r["foot_gap"][1], :], 0.1, lim.foot_gap, np.inf)
+        if self.mirrored:
+            for name, (t0, t1), lo, hi in (("swing", lim.swing_window, lim.swing_clearance, np.inf),
+                                           ("stance", lim.stance_window, -np.inf, lim.stance_height)):
+                cols = [j for j, i in enumerate(S.dyn) if t0 <= S.tau[i] <= t1]
+                if name in r and cols:
+                    add(name, Q[r[name][0]:r[name][1], cols], 0.1, lo, hi)
+            return g, lbg, ubg, gscale, gname
+        # the full cycle: in the second half the feet change roles; the middle point is the end
+        # of the first half and the start of the second
+        for name, (t0, t1), lo, hi, on in (
+                ("swing", lim.swing_window, lim.swing_clearance, np.inf, lim.swing_clearance > 0),
+                ("stance", lim.stance_window, -np.inf, lim.stance_height, lim.stance_height is not None)):
+            if not on:
+                continue
+            for h in range(2):
+                part = ("sole_swing", "sole_lead")[h] if name == "swing" else ("sole_lead", "sole_swing")[h]
+                cols = [j for j, i in enumerate(S.dyn) if h <= 2 * S.tau[i] <= h + 1 and t0 <= 2 * S.tau[i] - h <= t1]
+                if cols:
+                    add(name, Q[r[part][0]:r[part][1], cols], 0.1, lo, hi)
         return g, lbg, ubg, gscale, gname
 
     def _build(self):
@@ -431,7 +494,8 @@ class GaitOCP:
         terms = {}
         if c.effort:
             mean_u2 = ca.mtimes(w, ca.sum1((U / us) ** 2).T)
-            terms["effort"] = mean_u2 / pr.speed if pr.speed > 0 else mean_u2
+            speed = pr.travel_speed()
+            terms["effort"] = mean_u2 / speed if speed > 0 else mean_u2
         if c.smoothness:
             dU = U[:, 1:] - U[:, :-1]
             dtau = np.diff(S.tau[dyn])
@@ -457,13 +521,18 @@ class GaitOCP:
             err = (Pd - ca.DM(Pref)) ** 2
             terms["tracking"] = ca.mtimes(w, ca.mtimes(ca.DM(wt).T, err).T)
         if c.foot_switch:
-            t_since = ca.DM(S.tau[dyn]).T * T
+            if self.segments == 1:
+                t_since = ca.DM(S.tau[dyn]).T * T
+            else:  # the time since the start of each half cycle
+                x = S.tau[dyn] * self.segments
+                t_since = ca.DM(x - np.maximum(np.ceil(x) - 1, 0)).T * (T / self.segments)
             terms["foot_switch"] = ca.mtimes(w, smooth_clamp01(t_since / 4 - 0.3).T)
         if c.energy:
             power = ca.sum1(ca.sqrt((U * Vd[6:, :]) ** 2 + 1.0))
             terms["energy"] = ca.mtimes(w, smooth_clamp01(power / 3000 - 0.05).T)
         if c.period:
-            terms["period"] = (T / self.clip_half_period() - 1) ** 2
+            Th = T if self.segments == 1 else T / self.segments
+            terms["period"] = (Th / self.clip_half_period() - 1) ** 2
         J = 0
         for k, t in terms.items():
             J = J + getattr(c, k) * t
@@ -498,7 +567,7 @@ class GaitOCP:
         S = self.scheme
         c = self.clip
         th = self.clip_half_period()
-        t = self.clip_start + S.tau * th
+        t = self.clip_start + S.tau * (th * self.segments)
         p = c.p(t)
         p[:, 0] -= p[0, 0]
         p[:, 1] -= np.mean(c.p(np.linspace(0, c.period, 50, endpoint=False))[:, 1])
@@ -588,8 +657,8 @@ class GaitOCP:
             f = self.model.contact.map(S.ndyn)(P[:, dyn], V[:, dyn])  # (nc, 3 ndyn)
             F = np.array(f).reshape(self.model.nc, 3, S.ndyn, order="F").transpose(1, 0, 2)
             F = F.transpose(1, 0, 2).reshape(3 * self.model.nc, S.ndyn)
-        return GaitSolution(problem=self.problem, scheme=S, T=T, tau=S.tau.copy(), P=P, V=V, A=A, U=U, G=G, F=F,
-                            report=report or {}, **kw)
+        return GaitSolution(problem=self.problem, scheme=S, T=T / self.segments, tau=S.tau.copy(), P=P, V=V, A=A,
+                            U=U, G=G, F=F, report=report or {}, segments=self.segments, **kw)
 
     def _report(self, phases, z, x, t_setup) -> dict:
         st = phases[-1]
@@ -635,4 +704,6 @@ class GaitOCP:
             "method": self.scheme.method,
             "intervals": self.scheme.N,
             "hessian": self.problem.solver.hessian,
+            "symmetry": "mirror" if self.mirrored else "none",
+            "velocity_m_s": [float(v) for v in self.velocity],
         }

@@ -61,6 +61,16 @@ class MirrorMap:
         sign = self.sign_v[6:]
         return sign * u[..., perm] if isinstance(u, np.ndarray) else _apply(u, perm, sign)
 
+    @classmethod
+    def identity(cls, nv: int) -> "MirrorMap":
+        """the map that changes nothing: the boundary map of a full-cycle (unmirrored) problem"""
+        return cls(perm=np.arange(nv), sign_p=np.ones(nv), sign_v=np.ones(nv))
+
+    @property
+    def is_identity(self) -> bool:
+        return bool(np.all(self.perm == np.arange(len(self.perm))) and np.all(self.sign_p == 1)
+                    and np.all(self.sign_v == 1))
+
     def matrix_p(self) -> np.ndarray:
         return _matrix(self.perm, self.sign_p)
 

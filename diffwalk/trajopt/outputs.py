@@ -162,7 +162,10 @@ def plot_ground_forces(traj: GaitTrajectory, path, replay: dict | None = None) -
 
     W = traj.model.total_mass * 9.81
     S = traj.scheme
-    tk = np.concatenate([S.tau[S.dyn] * traj.T, traj.T + S.tau[S.dyn] * traj.T])
+    span = getattr(traj, "span", traj.T)  # the solved span: a half cycle, or the full cycle (symmetry: none)
+    tk = S.tau[S.dyn] * span
+    if span < traj.period:
+        tk = np.concatenate([tk, span + tk])
     fk = traj.foot_forces(tk) / W
     fig, axs = _figure(3, 1, figsize=(8, 7), sharex=True)
     for j, foot in enumerate(traj.model.contact_feet):

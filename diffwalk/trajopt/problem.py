@@ -12,6 +12,15 @@ file. Example (``problems/gait_walk.yaml``)::
     solver: {hessian: exact}
     warm_start: {clip: ../mocap/walk.bvh}
     cost: {effort: 1.0, smoothness: 0.01}
+
+The direction of travel: ``velocity: [vx, vy]`` in the character's heading frame (x forward,
+y left; ``speed: v`` is short for ``velocity: [v, 0]``, give one of the two). The root's mean
+heading stays the frame's x axis, so ``velocity: [-0.6, 0]`` walks backwards and
+``velocity: [0, 0.4]`` sidesteps to the left. ``symmetry`` picks the formulation: ``mirror``
+(one half cycle, the other half its left/right mirror image: forward and backward walking) or
+``none`` (the full cycle, both steps as variables, periodic with the cycle's displacement: the
+only one for a sideways velocity, since the mirror image of a step to the left is a step to
+the right).
 """
 
 from __future__ import annotations
@@ -30,7 +39,10 @@ from ..errors import UsageError
 from .collocation import METHODS
 
 HESSIANS = ("exact", "limited-memory")
-WARM_STARTS = ("clip", "standing")
+WARM_STARTS = ("clip", "standing", "steps")
+SYMMETRIES = ("mirror", "none")
+DEFAULT_SPEED = 1.2
+"""[m/s] the forward speed of a problem that gives neither ``speed`` nor ``velocity``"""
 
 
 class ProblemError(UsageError):
@@ -140,12 +152,19 @@ class WarmStart:
 
     source: str = "standing"
     """clip: a retargeted motion clip (falls back to standing, with a note, when retargeting is
-    not available); standing: the character's standing pose moving at the average speed"""
+    not available); standing: the character's standing pose moving at the average velocity;
+    steps: that pose with the feet stepping (planted flat for their stance, swung to the next
+    footprint in the swing window, the leg hinges by inverse kinematics; ``limits.swing_window``
+    with a contact-timing template)"""
     clip: str | None = None
     """the clip (BVH, DeepMimic motion, or a reference .npz), relative to the problem file"""
     start: str = "left_touchdown"
     """where in the clip the half cycle starts: left_touchdown | right_touchdown | a phase in
     [0, 1) of the clip's cycle"""
+    reverse: bool | None = None
+    """play the clip backwards in time: a forward walk becomes a backward one that still faces
+    forward (its touchdowns are the forward walk's lift-offs); null: when the problem's velocity
+    points backwards (vx < 0)"""
 
     def check(self, err):
         if self.source not in WARM_STARTS:
@@ -187,8 +206,9 @@ class Limits:
     """height [m] that every sole point of the swing foot keeps above the ground during
     ``swing_window`` (0: off). The swing foot is the one that does not lead the half cycle
     (``warm_start.start``: the right foot for left_touchdown or a phase, the left one for
-    right_touchdown). A contact-timing constraint for guesses that carry no gait (a standing
-    start): without it, IPOPT finds shuffles and short taps as well as steps"""
+    right_touchdown; with ``symmetry: none`` the feet change roles in the cycle's second half).
+    A contact-timing constraint for guesses that carry no gait (a standing start): without it,
+    IPOPT finds shuffles and short taps as well as steps"""
     swing_window: tuple[float, float] = (0.15, 0.6)
     """the part [tau0, tau1] of the half cycle (0..1) where ``swing_clearance`` holds"""
     stance_height: float | None = None
@@ -196,6 +216,11 @@ class Limits:
     (null: off): the leading foot stays flat on the ground while the other one swings"""
     stance_window: tuple[float, float] = (0.0, 0.8)
     """the part [tau0, tau1] of the half cycle (0..1) where ``stance_height`` holds"""
+    foot_gap: float | None = None
+    """smallest sideways gap [m] between the feet (null: off): every sole point of the left foot
+    stays this far to the left (+y) of every sole point of the right one, all along the cycle, so
+    the feet neither cross nor overlap (the simulator has no contact between the character's
+    own bodies). For sidesteps: without it the closing foot crosses over the other one"""
 
     def check(self, err):
         if not self.torque > 0:
@@ -211,6 +236,8 @@ class Limits:
             err("limits.swing_clearance", f"must be a number >= 0, got {self.swing_clearance}")
         if self.stance_height is not None and not math.isfinite(self.stance_height):
             err("limits.stance_height", f"must be a number or null, got {self.stance_height}")
+        if self.foot_gap is not None and not (math.isfinite(self.foot_gap) and -0.5 < self.foot_gap < 0.5):
+            err("limits.foot_gap", f"must be a number of metres in (-0.5, 0.5) or null, got {self.foot_gap}")
         for k in ("swing_window", "stance_window"):
             w = getattr(self, k)
             if not 0 <= w[0] < w[1] <= 1:
@@ -280,8 +307,18 @@ class GaitProblem:
     simulator have their own (:mod:`diffwalk.trajopt.shooting.problem`)"""
     character: str = "walker"
     """built-in character name or character file"""
-    speed: float = 1.2
-    """average forward speed [m/s] (0: standing still, periodic in place)"""
+    speed: float | None = None
+    """average forward speed [m/s] (0: standing still, periodic in place): short for
+    ``velocity: [speed, 0]``; give speed or velocity (neither: 1.2 m/s forward)"""
+    velocity: tuple[float, float] | None = None
+    """average velocity [vx, vy] [m/s] in the character's heading frame (x forward, y left): the
+    cycle moves the root by velocity x period while its mean heading stays the x axis
+    ([-0.6, 0]: backwards; [0, 0.4]: sidesteps to the left, which need ``symmetry: none``)"""
+    symmetry: str | None = None
+    """mirror: one half cycle (a step) is optimised, the other half is its left/right mirror
+    image (forward and backward walks); none: the full cycle, both steps as variables, periodic
+    with the cycle's displacement (twice the variables; the only choice with a sideways
+    velocity); null: mirror unless the velocity has a sideways part"""
     half_period: typing.Any = (0.5, 0.8)
     """duration of the half cycle (the foot-switch period) [s]: a number (fixed), [low, high]
     (free within), or 'clip' (the warm start clip's)"""
@@ -299,8 +336,25 @@ class GaitProblem:
     def check(self, err):
         if self.method != "collocation":
             err("method", f"must be collocation for a gait problem, got {self.method!r}")
-        if not (math.isfinite(self.speed) and self.speed >= 0):
-            err("speed", f"must be a number >= 0, got {self.speed}")
+        if self.speed is not None and self.velocity is not None:
+            err("speed", f"and velocity both given ({self.speed} and {list(self.velocity)}): give one "
+                         f"(speed: v is velocity: [v, 0])")
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed >= 0):
+            err("speed", f"must be a number >= 0, got {self.speed} (velocity: [vx, vy] for other directions)")
+        if self.velocity is not None:
+            v = self.velocity
+            if len(v) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                                      for x in v):
+                err("velocity", f"must be [vx, vy] (two numbers [m/s]), got {v!r}")
+            if math.hypot(*v) > 10.0:
+                err("velocity", f"must be a walking velocity (at most 10 m/s), got {list(v)}")
+        if self.symmetry is not None and self.symmetry not in SYMMETRIES:
+            err("symmetry", f"must be one of {', '.join(SYMMETRIES)} or null, got {self.symmetry!r}")
+        vx, vy = self.travel_velocity()
+        if self.symmetry == "mirror" and vy != 0:
+            err("symmetry", f"mirror cannot make a walk with a sideways velocity (velocity [{vx:g}, {vy:g}]): the "
+                            f"mirror image of a step to one side is a step to the other, so the mirrored cycle "
+                            f"goes nowhere sideways; use symmetry: none (the full cycle)")
         hp = self.half_period
         if isinstance(hp, str):
             if hp != "clip":
@@ -316,6 +370,30 @@ class GaitProblem:
             sub.check(err)
         if (self.cost.tracking or self.cost.period) and not self.warm_start.clip:
             err("cost", "tracking and period need a clip (warm_start.clip)")
+
+    def travel_velocity(self) -> tuple[float, float]:
+        """(vx, vy) [m/s] in the heading frame: ``velocity``, else ``(speed, 0)``, else (1.2, 0)"""
+        if self.velocity is not None:
+            return float(self.velocity[0]), float(self.velocity[1])
+        return (DEFAULT_SPEED if self.speed is None else float(self.speed)), 0.0
+
+    def travel_speed(self) -> float:
+        """|velocity| [m/s]"""
+        return math.hypot(*self.travel_velocity())
+
+    def mirrored(self) -> bool:
+        """whether the problem is a half cycle and its mirror image (``symmetry``; null: mirror
+        unless the velocity has a sideways part)"""
+        if self.symmetry is None:
+            return self.travel_velocity()[1] == 0
+        return self.symmetry == "mirror"
+
+    def clip_reversed(self) -> bool:
+        """whether the warm start clip is played backwards in time (``warm_start.reverse``;
+        null: when the velocity points backwards)"""
+        if self.warm_start.reverse is None:
+            return self.travel_velocity()[0] < 0
+        return bool(self.warm_start.reverse)
 
     def clip_path(self) -> Path | None:
         if not self.warm_start.clip:
@@ -457,6 +535,8 @@ def problem_from_dict(data: dict, where: str = "<problem>", base_dir: str | os.P
         if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in hp):
             raise ProblemError(f"{where}: half_period must be a number, [low, high] or 'clip', got {_brief(hp)}")
         prob = dataclasses.replace(prob, half_period=tuple(float(x) for x in hp))
+    if isinstance(prob.velocity, list):
+        prob = dataclasses.replace(prob, velocity=tuple(float(x) for x in prob.velocity))
 
     def err(key, msg):
         raise ProblemError(f"{where}: {key} {msg}")

@@ -39,7 +39,7 @@ def setup(prob, log=None):
     path = prob.clip_path()
     if path is not None:
         try:
-            motion, how = clip_motion(path, art)
+            motion, how = clip_motion(path, art, reverse=prob.clip_reversed())
             start = clip_start_time(motion, prob.warm_start.start)
             notes.append(f"clip {path} retargeted by {how}")
         except ImportError as e:  # pragma: no cover - only before the retargeter lands
@@ -58,6 +58,8 @@ def initial_guess(ocp, prob, motion, start):
         T0 = 0.5 * (lo + hi)
     if prob.warm_start.source == "clip" and motion is not None:
         return gs.from_clip(motion, start, T0), "clip"
+    if prob.warm_start.source == "steps":
+        return gs.stepping(T0), "steps"
     return gs.standing(T0), "standing"
 
 
@@ -133,6 +135,7 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
         "half_period_s": float(sol.T),
         "stride_m": float(traj.stride),
         "speed_m_s": float(traj.stride / sol.T),
+        "velocity_m_s": [float(v) for v in traj.velocity],  # (x forward, y left) over the cycle
         "foot_switch_period_s": timing["foot_switch_period_s"],
         "clip_foot_switch_period_s": clip_fs,
         "foot_switch_period_vs_clip": (timing["foot_switch_period_s"] / clip_fs - 1.0)
@@ -142,7 +145,7 @@ def run_problem(prob, out: Path, *, replay: bool = True, log=None, prepared=None
     }
     # how physical the motion is between the collocation points: the equations of motion's
     # residual along the interpolated trajectory at 600 Hz, in body weights
-    tt = np.arange(0.0, sol.T, 1.0 / 600.0)
+    tt = np.arange(0.0, traj.span, 1.0 / 600.0)  # the solved span: a half cycle (mirrored) or the cycle
     dd = np.abs(traj.dynamics_defect(tt)) / (model.total_mass * 9.81)
     gait["interpolated_dynamics_residual_bw"] = {"max": float(dd.max()), "rms": float(np.sqrt((dd ** 2).mean()))}
     report = {"problem": prob.source, "character": art.name, "solve": r, "gait": gait, "files": []}

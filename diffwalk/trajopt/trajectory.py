@@ -2,10 +2,11 @@
 
 A :class:`GaitTrajectory` evaluates a solved half cycle (:class:`~diffwalk.trajopt.gait.GaitSolution`)
 at any time of the periodic gait: half cycle ``k`` is the solution, mirrored when ``k`` is odd
-(:mod:`diffwalk.trajopt.mirror`), moved forward by ``k`` strides. Within a half cycle the states
-follow the collocation polynomials of the scheme (the cubic of Hermite-Simpson, the quadratic
-of the trapezoidal rule, the Radau polynomial) and the torques the scheme's control
-interpolation.
+(:mod:`diffwalk.trajopt.mirror`), moved forward by ``k`` strides. A full-cycle solution
+(``symmetry: none``) repeats unmirrored, cycle ``k`` moved by ``k`` times the cycle's
+displacement (forward and sideways). Within a span the states follow the collocation
+polynomials of the scheme (the cubic of Hermite-Simpson, the quadratic of the trapezoidal
+rule, the Radau polynomial) and the torques the scheme's control interpolation.
 """
 
 from __future__ import annotations
@@ -23,10 +24,21 @@ class GaitTrajectory:
         self.model = model
         self.mirror = mirror
         self.T = float(sol.T)
-        self.stride = float(sol.P[0, -1] - sol.P[0, 0])
+        """half period [s]"""
+        self.segments = int(getattr(sol, "segments", 1))
+        self.mirrored = self.segments == 1
+        self.span = self.segments * self.T
+        """duration of the solved span (a half cycle, or the full cycle without the mirror) [s]"""
+        disp = np.array(sol.P[:2, -1] - sol.P[:2, 0], dtype=float)
+        if self.mirrored:
+            disp[1] = 0.0  # the mirrored half returns sideways
+        self.shift = disp
+        """root displacement (x, y) per span [m]"""
+        self.stride = float(disp[0]) / self.segments
+        """forward displacement per half cycle [m]"""
         S = sol.scheme
         self.scheme = S
-        T = self.T
+        T = self.span
         if S.ndyn == S.points:
             self._FP = T * sol.G
             self._FV = T * sol.A
@@ -38,10 +50,20 @@ class GaitTrajectory:
         """full cycle [s]"""
         return 2.0 * self.T
 
+    @property
+    def displacement(self) -> np.ndarray:
+        """root displacement (x, y) over one full cycle [m]"""
+        return self.shift * (2 // self.segments)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """average root velocity (x, y) over the cycle [m/s]"""
+        return self.displacement / self.period
+
     def _split(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        k = np.floor(t / self.T + 1e-12).astype(int)
-        tau = t / self.T - k
+        k = np.floor(t / self.span + 1e-12).astype(int)
+        tau = t / self.span - k
         # the end of a half cycle is the start of the next: keep tau in [0, 1]
         return k, np.clip(tau, 0.0, 1.0)
 
@@ -49,6 +71,10 @@ class GaitTrajectory:
         """OCP coordinates (n, nv)"""
         k, tau = self._split(t)
         base = self.scheme.interpolate(self.sol.P, self._FP, tau).T
+        if not self.mirrored:
+            out = base.copy()
+            out[:, :2] += k[:, None] * self.shift[None]
+            return out
         out = np.where((k % 2 == 1)[:, None], self.mirror.p(base), base)
         out[:, 0] += k * self.stride
         return out
@@ -57,12 +83,16 @@ class GaitTrajectory:
         """velocities (n, nv) (the simulator's qd)"""
         k, tau = self._split(t)
         base = self.scheme.interpolate(self.sol.V, self._FV, tau).T
+        if not self.mirrored:
+            return base
         return np.where((k % 2 == 1)[:, None], self.mirror.v(base), base)
 
     def u(self, t) -> np.ndarray:
         """hinge torques (n, nh) [N m]"""
         k, tau = self._split(t)
         base = self.scheme.interpolate_control(self.sol.U, tau).T
+        if not self.mirrored:
+            return base
         return np.where((k % 2 == 1)[:, None], self.mirror.u(base), base)
 
     def q(self, t) -> np.ndarray:
@@ -93,10 +123,12 @@ class GaitTrajectory:
         S = self.scheme
         td = S.tau[S.dyn]
         Fd = self.sol.F  # (3 nc, ndyn)
-        if S.ndyn < S.points:  # Radau: the start is the mirrored end of the half cycle
+        if S.ndyn < S.points:  # Radau: the start is the (mirrored) end of the span
             td = np.concatenate([[0.0], td])
-            Fd = np.concatenate([self._mirror_forces(Fd[:, -1:]), Fd], axis=1)
+            Fd = np.concatenate([self._mirror_forces(Fd[:, -1:]) if self.mirrored else Fd[:, -1:], Fd], axis=1)
         base = np.stack([np.interp(tau, td, Fd[i]) for i in range(Fd.shape[0])], 1)  # (n, 3 nc)
+        if not self.mirrored:
+            return base.reshape(len(tau), -1, 3)
         out = np.where((k % 2 == 1)[:, None], self._mirror_forces(base.T).T, base)
         return out.reshape(len(tau), -1, 3)
 
