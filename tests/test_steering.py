@@ -435,3 +435,36 @@ def test_gait_pattern_measures():
     assert m["contact_correlation"] < 0 and m["flight_fraction"] == 0.0
     tr["contact_r"] = tr["contact_l"]  # both feet together: a gallop's or hop's pattern
     assert _foot_switches(tr, 0, np.arange(n), dt)["contact_correlation"] == pytest.approx(1.0)
+
+
+def test_steering_on_terrain(walker, tables):
+    """env.terrain in a steering problem: worlds start on the ground, training worlds draw a
+    variant per episode, the schedule test counts falls from the ground under the root"""
+    from diffwalk.learn.config import RandomizeConfig
+    from diffwalk.tasks.evaluate import run_schedules
+    from diffwalk.tasks.schedule import Segment
+    from diffwalk.tasks.steering import SteeringEnv
+
+    prob = _problem(env={"terrain": {"hills_deg": 8.0, "rough_m": 0.02, "variants": 3, "size_m": [12.0, 12.0]}})
+    e = SteeringEnv(walker, tables, prob, worlds=6, seed=1, randomize=RandomizeConfig())
+    try:
+        first = e.terrain_index.clone()
+        e.reset(torch.ones(6, dtype=torch.bool))
+        gap = e.observer.lowest_point(e.kinematics()).min(1).values
+        assert torch.all(gap > -1e-5) and torch.all(gap < 0.02), gap
+        assert len(set(first.tolist()) | set(e.terrain_index.tolist())) > 1
+        # standing on its terrain: not a fall; the same states 1 m lower (below the ground): fallen
+        q = e.q.clone()
+        assert not bool(e.fell(q, 0.3).any())
+        q[:, 2] -= 1.0
+        assert bool(e.fell(q, 0.3).all())
+    finally:
+        e.close()
+    ev = SteeringEnv(walker, tables, prob, worlds=2, seed=2, randomize=None)
+    try:
+        policy = lambda obs: torch.zeros(obs.shape[0], ev.action_size, dtype=ev.dtype)  # noqa: E731
+        out = run_schedules(policy, ev, [[Segment(mode="stand", seconds=0.5)]] * 2, 0.5, fall_height_m=0.3)
+        assert out["summary"]["schedules"] == 2
+        assert out["summary"]["schedules_without_fall"] == 2  # standing on the hills is not a fall
+    finally:
+        ev.close()

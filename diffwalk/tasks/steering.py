@@ -99,12 +99,16 @@ class SteeringEnv(ImitationEnv):
             ph = torch.zeros(W, dtype=self.dtype)
         self.cref.reset(mask, self.k, origin, ph)
         self.foot.reset(mask)
+        if self._random_terrain:  # randomised training worlds: a terrain variant per episode
+            drawn = torch.randint(0, len(self.terrain), (W,), generator=self.generator)
+            self.set_terrain_index(torch.where(mask, drawn, self.terrain_index))
         self._put_reference(mask, self.k)
         if self.randomizer is not None:
             self.randomizer.reset(mask)
             if self.randomizer.cfg.starts:
                 self.q, self.qd = self.randomizer.perturb_start(mask, self.q, self.qd)
                 self._kin = None
+                self._lift_onto_terrain(mask)  # moved off the reference's path: onto the ground again
 
     # ------------------------------------------------------------------------------------
     def command_features(self) -> torch.Tensor:
