@@ -48,3 +48,19 @@ def test_quick_collocation_problem_is_valid(name):
     prob = load_any(ROOT / "problems" / f"{name}.yaml")
     q = tcli._checked(prob.replace(**tcli.collocation_changes(prob, parse("--quick"))), name)
     assert q.mesh.intervals == tcli.QUICK_INTERVALS and q.solver.max_seconds == tcli.QUICK_SECONDS
+
+
+def test_one_wall_clock_budget_for_every_stage():
+    """solver.max_seconds bounds the whole solve: each IPOPT call gets what is left of it"""
+    import time
+    from types import SimpleNamespace
+
+    from diffwalk.trajopt.gait import GaitOCP
+
+    prob = GaitProblem().replace(**{"solver.max_seconds": 50.0})
+    ocp = SimpleNamespace(problem=prob, deadline=None)
+    assert GaitOCP._wall_budget(ocp) == 50.0
+    ocp.deadline = time.perf_counter() + 20.0
+    assert 19.0 < GaitOCP._wall_budget(ocp) <= 20.0
+    ocp.deadline = time.perf_counter() - 5.0  # spent: the next stage stops at once
+    assert GaitOCP._wall_budget(ocp) == 1.0

@@ -149,6 +149,9 @@ class GaitOCP:
         self.clip = clip
         self.clip_start = clip_start
         self.extra_ipopt = {}
+        self.deadline = None
+        """time.perf_counter() by which the solve must end (None: solver.max_seconds from each
+        IPOPT call's start); set by the runner so that the stages share one budget"""
         """further IPOPT options (experiments)"""
         self.mirrored = pr.mirrored()
         self.segments = 1 if self.mirrored else 2
@@ -574,6 +577,15 @@ class GaitOCP:
         return p.T
 
     # ------------------------------------------------------------------ solve
+    def _wall_budget(self) -> float:
+        """IPOPT's max_wall_time for the next call: what is left before ``deadline``"""
+        deadline = getattr(self, "deadline", None)
+        if deadline is None:
+            return float(self.problem.solver.max_seconds)
+        import time
+
+        return max(1.0, float(deadline - time.perf_counter()))
+
     def solver_options(self, hessian: str | None = None) -> dict:
         s = self.problem.solver
         hessian = hessian or s.hessian
@@ -588,7 +600,7 @@ class GaitOCP:
             "ipopt.mu_init": s.mu_init,
             "ipopt.mumps_pivot_order": s.linear_solver_ordering,
             "ipopt.print_level": s.print_level,
-            "ipopt.max_wall_time": float(s.max_seconds),
+            "ipopt.max_wall_time": self._wall_budget(),
             "ipopt.sb": "yes",
             "print_time": False,
             "jac_g": self._jac_fn,

@@ -103,7 +103,8 @@ class Solver:
     print_level: int = 0
     """IPOPT's console output, 0-12"""
     max_seconds: float = 1800.0
-    """wall-clock limit of one solve [s]"""
+    """wall-clock limit of the whole solve [s]: every contact-homotopy stage and Hessian phase
+    together (IPOPT's max_wall_time of each is what is left of it)"""
     homotopy: tuple = ()
     """contact-smoothing stages solved first, each a mapping of simulator options (e.g.
     {contact_width: 0.002, friction_velocity: 0.02}); each stage starts from the previous

@@ -75,12 +75,14 @@ def solve_problem(prob, log=None, setup_result=None):
     if prob.warm_start.source == "clip" and motion is None:
         prob = prob.replace(**{"warm_start.source": "standing"})
     stages = list(prob.solver.homotopy) + [None]
+    deadline = time.perf_counter() + prob.solver.max_seconds  # one budget for every stage
     x = lam_g = lam_x = None
     reports = []
     how = None
     for k, st in enumerate(stages):
         md = model if st is None else GaitModel(art, dataclasses.replace(model.options, **st))
         ocp = GaitOCP(prob, md, mirror, motion, start)
+        ocp.deadline = deadline
         if st is not None and prob.solver.homotopy_tol:
             ocp.extra_ipopt = {"tol": prob.solver.homotopy_tol}  # a smoothed stage only starts the next
         name = "simulator contact" if st is None else f"smoothed contact {st}"
