@@ -1,6 +1,6 @@
 """``diffwalk imitate CLIP_DIR_OR_GLOB... --out DIR``: one controller per clip, in parallel.
 
-    diffwalk imitate ../shared/mocap/bandai_namco --out runs/bandai --quick      # every clip of a folder
+    diffwalk imitate clips/bandai_namco --out runs/bandai --quick               # every clip of a folder
     diffwalk imitate 'mocap/**/*.bvh' a.txt --out runs/many --workers 2         # globs (expanded here too)
     diffwalk imitate walk1.bvh walk2.bvh --out runs/w --ray auto                 # on a running Ray cluster
     diffwalk imitate walk1.bvh walk2.bvh --out runs/w --ray 10.0.0.5:6379        # on the cluster at that address
