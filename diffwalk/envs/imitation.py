@@ -311,11 +311,13 @@ class ImitationEnv:
     def _sim_terrain(self) -> torch.Tensor | None:
         return None if self.terrain is None else self.terrain_index
 
-    def fell(self, q: torch.Tensor, fall_height_m: float, index: torch.Tensor | None = None) -> torch.Tensor:
+    def fell(self, q: torch.Tensor, fall_height_m: float, index: torch.Tensor | None = None,
+             kin: dict | None = None) -> torch.Tensor:
         """(N,) bool: states q (N, nq) that have fallen: the root below ``fall_height_m`` above the
         ground under it, or a part that may not touch the ground on it; ``index`` (N,): their
-        worlds' terrains (default: this environment's, N = W)"""
-        kin = self.observer.kinematics(q, None)
+        worlds' terrains (default: this environment's, N = W); ``kin``: q's kinematics if the
+        caller has them"""
+        kin = self.observer.kinematics(q, None) if kin is None else kin
         with torch.no_grad():
             h = q[:, 2] - (self.observer.ground(q[:, 0], q[:, 1], index) if self.terrain is not None else 0.0)
             return (h < fall_height_m) | self.observer.bad_contact(kin, index)

@@ -93,7 +93,7 @@ def run_schedules(policy, env, schedules: list[list[Segment]], seconds: float, *
             rec["stand"].append(env.cref.cmd_stand.numpy().copy())
             rec["seg"].append(seg_idx.copy())
             low = env.observer.lowest_point(kin)
-            fall = fall | env.fell(env.q, fall_height_m).numpy()  # from the ground under the root (terrain)
+            fall = fall | env.fell(env.q, fall_height_m, kin=kin).numpy()  # from the ground under the root (terrain)
             rec["fell"].append(fall.copy())
             eff = env.sim.effort(W)
             rec["work"].append(eff.work.sum(1).copy())
