@@ -388,3 +388,25 @@ def test_stable_validations_stop_training(walker, playback):
     # train() stops when stop_fn says so, and says so in its state
     _, s = _tiny_train(walker, playback, seed=0, steps=64, stop_fn=lambda h: len(h) >= 2)
     assert s["stopped_early"] and s["env_steps"] == 2 * 4 * 2
+
+
+def test_the_budget_extends_while_the_validation_improves(walker, playback):
+    from diffwalk.learn.imitate import improving
+
+    def vals(*scores):
+        return [{"train/loss": 1.0}] + [{"val/score": s} for s in scores]
+
+    assert improving(vals(0.1, 0.2, 0.3, 0.5), 2, 0.01)  # a new best in the last two
+    assert not improving(vals(0.1, 0.6, 0.5, 0.55), 2, 0.01)  # the best came earlier
+    assert not improving(vals(0.1, 0.5, 0.505, 0.5), 2, 0.01)  # better, but by less than the gain
+    assert improving(vals(0.1), 2, 0.01) and not improving(vals(), 2, 0.01)
+    # train(): 16 steps of budget, then 16 more while extend_fn says so, never beyond
+    _, s = _tiny_train(walker, playback, seed=0, steps=16, extend_fn=lambda h: True, extend_env_steps=16,
+                       extend_minutes=5.0)
+    assert s["extended"] and s["env_steps"] == 32
+    _, s = _tiny_train(walker, playback, seed=0, steps=16, extend_fn=lambda h: len(h) < 3, extend_env_steps=64,
+                       extend_minutes=5.0)
+    assert s["extended"] and s["env_steps"] == 3 * 8  # extended until extend_fn said no
+    _, s = _tiny_train(walker, playback, seed=0, steps=16, extend_fn=lambda h: False, extend_env_steps=64,
+                       extend_minutes=5.0)
+    assert not s["extended"] and s["env_steps"] == 16

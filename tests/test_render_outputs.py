@@ -305,6 +305,53 @@ def test_motion_source_keeps_the_input_hierarchy(tmp_path, walker, clip_path):
     assert foot_contact(unlifted, sm)["penetration_m"]["max"] >= depth - 1e-9
 
 
+def test_foot_lock_holds_standing_feet(walker):
+    """step 4 on the walk's own playback, moved forward 1 mm per frame more (a standing foot that
+    skates): wherever the lock is within its 3 cm, the lowest sphere of a foot in contact stays
+    exactly where it was; no foot moves up or down, the upper body not at all"""
+    from diffwalk.learn.playback import make_playback
+    from diffwalk.motion.bvh import read_bvh
+    from diffwalk.motion.retarget import retarget
+    from diffwalk.motion.source_pass import (CONTACT_HEIGHT_M, CONTACT_SPEED_M_S, LOCK_MAX_M, _foot_points,
+                                             foot_contact, lock_offsets, source_motion)
+
+    clip = read_bvh("mocap/walk.bvh")
+    ref = retarget(clip, walker).reference
+    pb = make_playback(ref, walker, hz=HZ)
+    q = pb.q_numpy(int(1.2 * HZ) + 1)
+    q[:, 0] += 0.001 * clip.fps / HZ * np.arange(len(q))
+    kw = dict(cycle=pb.cycle, cycle_frames=pb.frames)
+    plain, sm = source_motion(clip, walker, ref, q, HZ, **kw)
+    off = lock_offsets(plain, sm)
+    locked, _ = source_motion(clip, walker, ref, q, HZ, smap=sm, ankle_offset=off, **kw)
+    same, _ = source_motion(clip, walker, ref, q, HZ, smap=sm, foot_lock=True, **kw)
+    np.testing.assert_allclose(same.world_positions(), locked.world_positions(), atol=1e-12)
+    before, after = foot_contact(plain, sm), foot_contact(locked, sm)
+    assert before["foot_skate_m"]["foot_frames"] > 10
+    assert after["foot_skate_m"]["mean"] < 0.5 * before["foot_skate_m"]["mean"]
+    assert after["penetration_m"]["max"] == pytest.approx(before["penetration_m"]["max"], abs=1e-6)
+    held = 0
+    for s in "lr":
+        n = np.linalg.norm(off[s][:, :2], axis=-1)
+        assert n.max() <= LOCK_MAX_M + 1e-12 and np.all(off[s][:, 2] == 0)
+        jf = sm.legs[s][2]  # the ankle is moved by the offset and by nothing else
+        d = locked.world_positions()[:, jf] - plain.world_positions()[:, jf]
+        np.testing.assert_allclose(d, off[s], atol=1e-6)
+        pts0, h0 = _foot_points(plain, sm, s)
+        pts1, h1 = _foot_points(locked, sm, s)
+        np.testing.assert_allclose(h1, h0, atol=1e-6)
+        lo = np.argmin(h0, axis=1)
+        for f in range(1, len(h0)):
+            step = np.linalg.norm(pts0[f, lo[f], :2] - pts0[f - 1, lo[f], :2])
+            if (h0[f].min() < CONTACT_HEIGHT_M and h0[f - 1].min() < CONTACT_HEIGHT_M
+                    and step * clip.fps < CONTACT_SPEED_M_S and n[f] < LOCK_MAX_M - 1e-9):
+                assert np.linalg.norm(pts1[f, lo[f], :2] - pts1[f - 1, lo[f], :2]) < 1e-6, (s, f)
+                held += 1
+    assert held > 10
+    head = list(clip.joint_names).index("neck")  # the upper body is the simulated one, untouched
+    np.testing.assert_allclose(locked.world_positions()[:, head], plain.world_positions()[:, head], atol=1e-9)
+
+
 # ------------------------------------------------------------------------------- options
 
 

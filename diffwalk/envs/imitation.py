@@ -17,7 +17,11 @@ Per step and world it reports:
 - ``terminated``: SPEC's early termination (a part other than feet and shins on the ground),
   or the pose error, the root height or the root's horizontal offset beyond the thresholds
   that trigger DiffMimic's demonstration replay, or a non-finite state;
-- ``truncated``: the episode reached ``episode_seconds``.
+- ``truncated``: the episode reached ``episode_seconds`` (a whole clip, ``Playback.once``: or
+  ``hold_seconds`` past the clip's last frame).
+
+Parts that the clip itself puts on the ground (``EnvConfig.contacts_from_clip``: a cartwheel's
+hands) are allowed contacts besides the character's feet (``clip_contacts`` lists them).
 
 Resetting is the caller's business: ``replay(mask)`` puts worlds on the reference at their
 current time (demonstration replay), ``reset(mask)`` starts new episodes (reference state
@@ -98,6 +102,14 @@ class ImitationEnv:
         self.observer = Observer(art, self.dtype, cfg.contact_height_m,
                                  None if cfg.contact_allowed is None else tuple(cfg.contact_allowed),
                                  cfg.root_offset_clip_m if cfg.track_root_xy else 0.0, terrain=self.terrain)
+        self.clip_contacts: list[str] = []
+        """parts allowed on the ground because the clip puts them there (``contacts_from_clip``)"""
+        if cfg.contacts_from_clip and cfg.terminate_on_contact:
+            n_rows = playback.frames
+            parts = self.observer.clip_contact_parts(playback.q[:n_rows], cfg.contacts_from_clip_m)
+            self.clip_contacts = self.observer.allow(parts)
+        self.hold_steps = int(round(cfg.hold_seconds * cfg.physics_hz)) if playback.once else 0
+        """whole-clip episodes end this many physics steps after the clip's last frame"""
         n_terrain = 1 if self.terrain is None else len(self.terrain)
         self.terrain_index = torch.arange(int(worlds), dtype=torch.long) % n_terrain
         """(W,) each world's terrain (drawn at episode starts for randomised training worlds)"""
@@ -277,7 +289,7 @@ class ImitationEnv:
         standard deviation)"""
         k_next = self.k + self.cfg.frame_skip
         obs = self.observer(self.q, self.qd, self.strength, self.kinematics(), self.ref(k_next),
-                            self.playback.phase(self.k))
+                            self.playback.phase_angle(self.k))
         if self._obs_stats is not None:
             self._obs_stats.update(obs.detach())
             std = torch.sqrt(self._obs_stats.var.to(obs.dtype) + self._obs_stats.eps)
@@ -370,7 +382,10 @@ class ImitationEnv:
             for c in causes.values():
                 term = term | c
             reward = torch.where(term, torch.full_like(pe, -1.0), self.deepmimic(kin, ref)[0])
-            trunc = (self.t >= self.max_decisions) & ~term
+            trunc = self.t >= self.max_decisions
+            if self.playback.once:  # a whole clip: the episode ends hold_seconds after its last frame
+                trunc = trunc | (self.k >= self.playback.frames + self.hold_steps)
+            trunc = trunc & ~term
         return StepResult(loss=loss, terms=terms, reward=reward, pose_error=pe, terminated=term, truncated=trunc,
                           causes=causes, substates=subs)
 

@@ -44,7 +44,7 @@ def load_run(run: Path, method: str | None = None):
     """(config, character, playback, policy, method) of a run directory"""
     from ..character import load_character
     from ..learn.config import ConfigError, ImitateConfig
-    from ..learn.playback import make_playback
+    from ..learn.imitate import playback_for
     from ..learn.policy import MLPPolicy
     from ..motion.errors import MotionError
     from ..motion.reference import Reference
@@ -66,7 +66,7 @@ def load_run(run: Path, method: str | None = None):
         ref = Reference.load(run / "reference.npz")
     except MotionError as e:
         raise UsageError(str(e)) from None
-    pb = make_playback(ref, art, hz=cfg.env.physics_hz)
+    pb, cfg = playback_for(ref, art, cfg, say=False)  # a whole clip's evaluation lasts the clip
     from ..envs.imitation import ImitationEnv
 
     probe = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=1, sim_threads=1)

@@ -74,6 +74,23 @@ class EnvConfig(ConfigBase):
     """a part touches the ground when its lowest point is below this height [m]"""
     episode_seconds: float = 20.0
     """episodes are cut (truncated) after this much simulated time"""
+    episode: str = "auto"
+    """how the clip is played: ``loop`` (a cycle looped: the clip itself where it loops, else
+    its best cycle), ``whole`` (the clip once from a random start frame, then its last pose held
+    for ``hold_seconds``), ``auto`` (a loop where the clip is one or has a cycle that closes
+    within ``cycle_tolerance_m``; the whole clip where it says it does not loop or no cycle
+    closes; ``diffwalk.learn.playback.choose_episode``)"""
+    hold_seconds: float = 1.0
+    """``whole`` episodes end this long after the clip's last frame (the last pose held)"""
+    cycle_tolerance_m: float = 0.05
+    """``auto``: a clip that does not loop is cut to its best cycle when that cycle's first and
+    last poses differ by at most this [m] (mean over the parts, root-relative)"""
+    contacts_from_clip: bool = True
+    """besides ``contact_allowed``, the parts that the clip itself puts on the ground (lowest
+    point within ``contacts_from_clip_m`` of it in some frame: a cartwheel's hands) may touch
+    it without ending the episode or counting as a fall"""
+    contacts_from_clip_m: float = 0.03
+    """a part of the reference touches the ground when its lowest point is below this [m]"""
     random_start: bool = True
     """reference state initialisation: start at a random phase of the clip (False: phase 0)"""
     root_offset_clip_m: float = 0.5
@@ -92,8 +109,11 @@ class EnvConfig(ConfigBase):
     def __post_init__(self):
         n = type(self).__name__
         for k in ("residual_scale", "reset_pose_error_m", "reset_root_height_m", "reset_root_offset_m",
-                  "episode_seconds", "contact_height_m", "root_offset_clip_m"):
+                  "episode_seconds", "contact_height_m", "root_offset_clip_m", "hold_seconds",
+                  "cycle_tolerance_m", "contacts_from_clip_m"):
             _positive(n, k, getattr(self, k))
+        if self.episode not in ("auto", "loop", "whole"):
+            raise ConfigError(f"{n}.episode: expected auto, loop or whole, got {self.episode!r}")
         if self.physics_hz is not None:
             _positive(n, "physics_hz", self.physics_hz)
         for k in ("substeps", "frame_skip"):
@@ -230,6 +250,19 @@ class GradientConfig(ConfigBase):
     """stop after this many environment steps (decisions of all worlds) at the latest"""
     max_minutes: float = 45.0
     """... or after this much wall time"""
+    extend_env_steps: int = 2_000_000
+    """a budget that adapts: once ``max_env_steps`` or ``max_minutes`` is spent, training goes
+    on by up to this many more environment steps ...  (0: no extension)"""
+    extend_minutes: float = 45.0
+    """... and this much more wall time (0: no extension), as long as the validation still
+    improves: a new best score, by at least ``extend_min_gain``, among the last
+    ``extend_window`` validations (a hard clip that is still learning; one that is already good
+    and stable has stopped by ``stop_after`` before)"""
+    extend_window: int = 5
+    """the validations in which a new best must have come for training to go on"""
+    extend_min_gain: float = 0.01
+    """how much better than every earlier validation's score that best must be (the score: the
+    share of starts without a fall, minus 0.1 x the pose error plus a tenth of the root error)"""
     stop_after: int = 10
     """stop earlier once this many validations in a row had every start walking with a pose
     error of at most ``stop_pose_error_m`` (0: train the whole budget)"""
@@ -260,6 +293,10 @@ class GradientConfig(ConfigBase):
             _positive(n, k, getattr(self, k), integer=True)
         _positive(n, "stop_after", self.stop_after, integer=True, allow_zero=True)
         _positive(n, "stop_pose_error_m", self.stop_pose_error_m)
+        _positive(n, "extend_env_steps", self.extend_env_steps, integer=True, allow_zero=True)
+        _positive(n, "extend_minutes", self.extend_minutes, allow_zero=True)
+        _positive(n, "extend_window", self.extend_window, integer=True)
+        _positive(n, "extend_min_gain", self.extend_min_gain, allow_zero=True)
         if self.horizon is not None:
             _positive(n, "horizon", self.horizon, integer=True)
         if self.lr_decay_steps is not None:
@@ -485,6 +522,7 @@ def quick_config(cfg: ImitateConfig) -> ImitateConfig:
     return cfg.override({
         "gradient.worlds": 16, "gradient.horizon": 6, "gradient.max_env_steps": 6_000, "gradient.lr_decay_steps": 6_000,
         "gradient.max_minutes": 2.0, "gradient.eval_every": 20, "gradient.eval_seconds": 2.0,
+        "gradient.extend_env_steps": 0, "gradient.extend_minutes": 0.0,
         "gradient.checkpoint_every": 20,
         "ppo.worlds": 16, "ppo.n_steps": 16, "ppo.batch_size": 128, "ppo.n_epochs": 2, "ppo.max_env_steps": 4_096,
         "ppo.max_minutes": 1.0, "ppo.eval_every_steps": 2_048,

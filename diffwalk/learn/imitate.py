@@ -104,8 +104,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="random seed of training (default 0)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
                         help="one run per seed in --out/seed-<s>, and their distribution in --out/seeds.md")
-    parser.add_argument("--steps", type=int, default=None, help="environment-step budget of each method")
-    parser.add_argument("--minutes", type=float, default=None, help="wall-time budget of each method")
+    parser.add_argument("--steps", type=int, default=None, help="environment-step budget of each method (fixed: no extension)")
+    parser.add_argument("--minutes", type=float, default=None, help="wall-time budget of each method (fixed: no extension)")
     parser.add_argument("--config", default=None, help="a YAML configuration file (see config.yaml of a run)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a configuration value, e.g. --set gradient.lr=3e-4 (repeatable)")
@@ -149,6 +149,8 @@ def resolve_config(args) -> ImitateConfig:
     if args.minutes is not None:
         over["gradient.max_minutes"] = args.minutes
         over["ppo.max_minutes"] = args.minutes
+    if args.steps is not None or args.minutes is not None:  # a budget given is the budget
+        over.update({"gradient.extend_env_steps": 0, "gradient.extend_minutes": 0.0})
     if getattr(args, "no_robustness", False):
         over["eval.robustness"] = False
     if getattr(args, "video", None) is not None:
@@ -267,6 +269,8 @@ def _resume_config(args) -> tuple[ImitateConfig, Path]:
         over.update({"gradient.max_env_steps": args.steps, "ppo.max_env_steps": args.steps})
     if args.minutes is not None:
         over.update({"gradient.max_minutes": args.minutes, "ppo.max_minutes": args.minutes})
+    if over:  # a budget given is the budget
+        over.update({"gradient.extend_env_steps": 0, "gradient.extend_minutes": 0.0})
     return (cfg.override(over) if over else cfg), out
 
 
@@ -323,8 +327,8 @@ def run(args) -> int:
         out = make_run_dir(args.out, "imitate", args.overwrite)
     if not (out / "reference.npz").is_file():
         ref.save(out / "reference.npz")
+    pb, cfg = playback_for(ref, art, cfg, say=not args.resume)
     save_config(cfg, out)
-    pb = make_playback(ref, art, hz=cfg.env.physics_hz)
     progress = not args.no_progress
     methods = ["gradient", "ppo"] if cfg.method == "both" else [cfg.method]
     results: dict[str, dict] = {}
@@ -342,6 +346,30 @@ def run(args) -> int:
               f"training, the test {cfg.eval.seconds:g} s): its policy is not expected to walk; drop --quick for "
               f"a controller that does", file=sys.stderr)
     return 0
+
+
+def playback_for(ref, art, cfg: ImitateConfig, *, say: bool = True):
+    """The reference's playback as ``env.episode`` asks (a loop or the whole clip), and the
+    configuration fitted to it: a whole clip's test, validation, noise and model tests and
+    MuJoCo rollouts last at most the clip plus ``env.hold_seconds`` (16 starts over the clip:
+    each plays to the clip's end and holds its last pose). Returns (playback, config)."""
+    from .playback import choose_episode, make_playback
+
+    e = cfg.env
+    mode, cycle, why = choose_episode(ref, e.episode, cycle_tolerance_m=e.cycle_tolerance_m)
+    pb = make_playback(ref, art, hz=e.physics_hz, episode=e.episode, cycle_tolerance_m=e.cycle_tolerance_m)
+    if say:
+        what = (f"the whole clip ({pb.period:.2f} s, then its last pose held {e.hold_seconds:g} s)" if pb.once
+                else f"a loop of frames {cycle[0]}-{cycle[1]} ({pb.period:.2f} s)")
+        print(f"episode: {what}: {why}", file=sys.stderr)
+    if pb.once:
+        span = pb.period + e.hold_seconds
+        r = cfg.robustness
+        cfg = dataclasses.replace(
+            cfg, eval=dataclasses.replace(cfg.eval, seconds=min(cfg.eval.seconds, span)),
+            gradient=dataclasses.replace(cfg.gradient, eval_seconds=min(cfg.gradient.eval_seconds, span)),
+            robustness=dataclasses.replace(r, seconds=min(r.seconds, span), mujoco_seconds=min(r.mujoco_seconds, span)))
+    return pb, cfg
 
 
 def _validator(cfg: ImitateConfig, art, pb):
@@ -399,6 +427,9 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     def stop_fn(history):
         return stable(history, g.stop_after, g.stop_pose_error_m)
 
+    def extend_fn(history):
+        return improving(history, g.extend_window, g.extend_min_gain)
+
     t0 = time.perf_counter()
     state = train(env, policy=policy, horizon=g.horizon, lr=g.lr, lr_final=g.lr_final, lr_decay_steps=g.lr_decay_steps,
                   grad_clip=g.grad_clip,
@@ -406,6 +437,7 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
                   progress_fn=writer, eval_fn=maybe_eval, eval_every=1, checkpoint_fn=save,
                   checkpoint_every=g.checkpoint_every, resume=resume, action_noise=g.action_noise,
                   seed=cfg.seed, critic=critic, ema=g.ema, stop_fn=stop_fn if g.stop_after else None,
+                  extend_fn=extend_fn, extend_env_steps=g.extend_env_steps, extend_minutes=g.extend_minutes,
                   log=lambda s: writer.bar.write(s, file=sys.stderr))
     writer.close()
     train_seconds = time.perf_counter() - t0
@@ -430,7 +462,7 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     env.close()
     validate.close()
     return {"policy": policy, "last_policy": last_policy, "history": state["history"], "best_validation": best["metrics"],
-            "stopped_early": bool(state.get("stopped_early")),
+            "stopped_early": bool(state.get("stopped_early")), "extended": bool(state.get("extended")),
             "env_steps": int(state["env_steps"]), "train_wall_seconds": float(state["wall_seconds"]),
             "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds,
             "nan_world_resets": int(state.get("nan_world_resets", 0)),
@@ -444,6 +476,15 @@ def stable(history: list[dict], count: int, pose_error_m: float) -> bool:
     if count <= 0 or len(vals) < count:
         return False
     return all(m["val/starts_without_fall"] >= 1.0 and m["val/pose_error_m"] <= pose_error_m for m in vals)
+
+
+def improving(history: list[dict], window: int, min_gain: float) -> bool:
+    """the best validation score of the last ``window`` validations beats every earlier one by
+    at least ``min_gain`` (the validation still improves)"""
+    scores = [m["val/score"] for m in history if "val/score" in m]
+    if len(scores) <= window:
+        return bool(scores)
+    return max(scores[-window:]) >= max(scores[:-window]) + min_gain
 
 
 def _load_checkpoint(path: Path) -> dict:
@@ -533,11 +574,16 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
                                  "substeps": cfg.env.substeps, "decision_hz": 1.0 / cfg.env.decision_seconds},
                      "retargeter": retargeter,
                      "reference": {"frames_per_cycle": pb.frames, "hz": pb.hz, "period_s": pb.period,
-                                   "loop": bool(ref.loop), "source": ref.source,
+                                   "loop": bool(ref.loop), "episode": pb.episode, "source": ref.source,
                                    "cycle_frames": list(pb.cycle), "fps": ref.fps,
                                    "retarget": {k: v for k, v in ref.info.items()
                                                 if k in ("keypoint_error_m", "foot_skate_m", "penetration_m",
                                                          "scale", "marker_error_mean_m", "convention")}}}
+    from ..envs.imitation import ImitationEnv
+
+    probe = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=1, seed=0, sim_threads=1)
+    summary["reference"]["clip_contacts"] = probe.clip_contacts  # parts the clip puts on the ground
+    probe.close()
     trajs = {}
     say = (lambda s: print(s, file=sys.stderr)) if progress else None
     for method, r in results.items():
@@ -557,6 +603,7 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
             sec["nan_world_resets"] = r.get("nan_world_resets", 0)
             sec["training_pushes"] = r.get("pushes", 0)
             sec["stopped_early"] = r.get("stopped_early", False)
+            sec["budget_extended"] = r.get("extended", False)
         summary[method] = sec
     pm = summary[primary]
     for k in list(_headline(pm["test"])) + ["time/env_steps", "time/wall_seconds"]:
@@ -619,7 +666,8 @@ def _targets(summary: dict, primary: str, cfg: ImitateConfig) -> dict:
     pm = summary[primary]
     t = {"pose_error_le_0.03m": pm["test/pose_error_m"] <= 0.03,
          "root_error_le_0.15m": pm["test/root_error_mean_m"] <= 0.15,
-         "all_starts_without_fall": pm["test/starts_without_fall"] == pm["test/starts"] and cfg.eval.seconds >= 20.0,
+         "all_starts_without_fall": pm["test/starts_without_fall"] == pm["test/starts"] and (
+             cfg.eval.seconds >= 20.0 or summary["reference"].get("episode") == "whole"),
          "last5_validations_pass": pm["validation"]["last5_all_pass"],
          "env_steps_le_2M": pm["time/env_steps"] <= 2_000_000}
     if pm.get("test/hip_peak_Nm_per_kg") is not None:

@@ -17,7 +17,7 @@ per body part (SPEC)                  10 * nb             ground contact (0/1), 
                                                           position relative to the root (3)
 per driven joint (SPEC)               5 * nj              local rotation (quaternion, w >= 0)
                                                           and current strength (0..1)
-phase                                 2                   sin, cos of 2 pi phase of the clip
+phase                                 2                   sin, cos of 2 pi phase of the clip (a whole clip: pi phase)
 reference's next pose                 3 (nb - 1) + 10     the reference at the end of the
                                       + nh + 2            decision: body positions relative to
                                                           its root (3 per non-root body), its
@@ -135,6 +135,24 @@ class Observer:
         W, nb = pos.shape[0], self.art.body_count
         out = torch.full((W, nb), float("inf"), dtype=z.dtype)
         return out.scatter_reduce(1, self.cp_body.expand(W, -1), z, reduce="amin", include_self=True)
+
+    def clip_contact_parts(self, q: torch.Tensor, height_m: float) -> list[str]:
+        """the parts of states ``q`` (T, nq) (a reference, on flat ground) whose lowest point is
+        below ``height_m`` in some state"""
+        with torch.no_grad():
+            k = self.kinematics(q.to(self.dtype), None)
+            pos = k["body_pos"][:, self.cp_body]
+            rot = k["body_quat"][:, self.cp_body]
+            z = (pos + quat_rotate(rot, self.cp_local.expand_as(pos)))[..., 2] - self.cp_radius
+            low = torch.full((self.art.body_count,), float("inf"), dtype=z.dtype)
+            low = low.scatter_reduce(0, self.cp_body, z.min(0).values, reduce="amin", include_self=True)
+        return [n for n, h in zip(self.art.body_names, low.tolist()) if h < height_m]
+
+    def allow(self, names) -> list[str]:
+        """let the parts ``names`` touch the ground too; returns those that were not allowed"""
+        added = [n for i, n in enumerate(self.art.body_names) if n in set(names) and not bool(self.allowed[i])]
+        self.allowed = self.allowed | torch.tensor([n in set(names) for n in self.art.body_names])
+        return added
 
     def contacts(self, k: dict[str, torch.Tensor], index: torch.Tensor | None = None) -> torch.Tensor:
         """(W, nb) 1.0 where the body touches the ground (no gradient)"""

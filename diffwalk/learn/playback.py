@@ -1,4 +1,4 @@
-"""Looped playback of a Reference at the physics rate, as torch tables.
+"""Playback of a Reference at the physics rate, as torch tables: looped, or the whole clip once.
 
 A reference clip is one cycle of ``T`` frames whose last frame is taken to coincide with the
 first frame of the next cycle (DeepMimic's convention for its looping walk: the period is
@@ -20,6 +20,15 @@ The blended cycle is resampled to the physics rate (75 Hz) with an integer numbe
 observations, losses and rewards read is tabulated once: ``q``, ``qd``, body positions,
 orientations, centre-of-mass velocities, angular velocities and the phase. ``at(k)`` looks up
 physics step ``k`` (an int tensor, any shape) of the endless looped playback.
+
+**Whole clips** (``episode="whole"``, and ``"auto"`` for a clip that says it is not a loop, or
+whose best cycle does not close, see ``choose_episode``): a one-off motion -- a kick, a punch,
+a long performance -- is played once from its first frame to its last, resampled to the physics
+rate without blending, and then *holds its last pose* (zero velocities) for ever: physics step
+``k >= N`` is the held last pose. Episodes start at a random frame of the clip and end
+``hold_seconds`` after its last frame (``ImitationEnv``); the test plays the clip's own length
+plus the hold from 16 start frames (``diffwalk.evaluation``). The phase is ``k / N`` clipped to
+[0, 1] (the observation encodes it on half a circle, so that the start and the held end differ).
 """
 
 from __future__ import annotations
@@ -126,26 +135,46 @@ class Playback:
     raw_body_pos: torch.Tensor | None = None
     """(N, nb, 3) body frame origins of the cycle as the reference has it, before the seam is
     blended (for the pose error against the retargeted clip itself)"""
+    once: bool = False
+    """the whole clip played once, then its last pose held (the tables have N + 1 rows: the
+    clip's N frames, then the held pose with zero velocities); False: a looped cycle"""
 
     @property
     def frames(self) -> int:
-        return int(self.q.shape[0])
+        """frames of the cycle (loop) or of the clip (once) at the physics rate"""
+        return int(self.q.shape[0]) - (1 if self.once else 0)
 
     @property
     def period(self) -> float:
+        """the cycle's (loop) or the clip's (once) duration [s]"""
         return self.frames / self.hz
 
+    @property
+    def episode(self) -> str:
+        return "whole" if self.once else "loop"
+
     def phase(self, k: torch.Tensor) -> torch.Tensor:
-        """phase in [0, 1) of physics step k"""
+        """phase of physics step k: in [0, 1) of the cycle; once: k / N clipped to [0, 1]"""
+        if self.once:
+            return k.clamp(0, self.frames).to(self.q.dtype) / self.frames
         return (k % self.frames).to(self.q.dtype) / self.frames
+
+    def phase_angle(self, k: torch.Tensor) -> torch.Tensor:
+        """the phase as the fraction of a turn the observation's sin and cos encode: the phase of
+        a loop; once, half the phase (start and held end are distinct points)"""
+        return self.phase(k) * 0.5 if self.once else self.phase(k)
 
     def at(self, k: torch.Tensor) -> dict[str, torch.Tensor]:
         """The reference at physics steps ``k`` (int tensor (W,)): q, qd, body_pos, body_quat,
         body_vel, body_angvel, com_vel, each with a leading W; positions moved by whole cycles."""
         k = torch.as_tensor(k, dtype=torch.long)
-        i = k % self.frames
-        cyc = torch.div(k, self.frames, rounding_mode="floor").to(self.q.dtype)
-        off = cyc[:, None] * self.displacement[None]
+        if self.once:
+            i = k.clamp(0, self.frames)  # k >= N: the held last pose
+            off = torch.zeros(k.shape + (3,), dtype=self.q.dtype)
+        else:
+            i = k % self.frames
+            cyc = torch.div(k, self.frames, rounding_mode="floor").to(self.q.dtype)
+            off = cyc[:, None] * self.displacement[None]
         q = self.q[i].clone()
         q[:, :3] = q[:, :3] + off
         out = {
@@ -217,13 +246,69 @@ def _segment(ref: Reference, a: int, b: int) -> Reference:
                                phase=None, loop=True)
 
 
+EPISODES = ("auto", "loop", "whole")
+"""``env.episode``: how a clip is played (see ``choose_episode``)"""
+
+
+def cycle_seam_m(ref: Reference, cycle: tuple[int, int]) -> float:
+    """the mean distance [m] between the root-relative body positions (heading frame) of a
+    cycle's first and last frames: how well the cycle closes"""
+    f, _ = _pose_features(ref)
+    nb = (f.shape[1] - 1) // 3
+    p = np.stack([f[:, :nb], f[:, nb:2 * nb], f[:, 2 * nb:3 * nb]], -1)
+    a, b = cycle
+    return float(np.linalg.norm(p[a] - p[b], axis=-1).mean())
+
+
+def choose_episode(ref: Reference, episode: str = "auto", min_cycle_seconds: float = 0.8,
+                   cycle_tolerance_m: float = 0.05) -> tuple[str, tuple[int, int], str]:
+    """How to play a reference: ("loop" | "whole", (first, last) frame, why).
+
+    ``loop``: a clip that loops is looped whole; one that does not is cut to its best cycle
+    (``find_cycle``) and that is looped. ``whole``: the clip once, then its last pose held.
+    ``auto``: a loop where the clip is one (declared, or its ends meet: the retargeter's
+    ``loop``); the whole clip where the clip declares it is not a loop (DeepMimic's ``Loop:
+    none``: a kick, a punch); otherwise the best cycle where that closes within
+    ``cycle_tolerance_m`` (a walk with a start and an end), else the whole clip (a performance
+    that does not repeat)."""
+    if episode not in EPISODES:
+        raise ValueError(f"episode must be one of {', '.join(EPISODES)}, got {episode!r}")
+    whole = (0, ref.frame_count - 1)
+    if episode == "whole":
+        return "whole", whole, "env.episode: whole"
+    if ref.loop:
+        return "loop", whole, "the clip is a loop"
+    if episode == "auto" and ref.info.get("loop_declared") is False:
+        return "whole", whole, "the clip says it does not loop"
+    cycle = find_cycle(ref, min_cycle_seconds)
+    if episode == "loop":
+        return "loop", cycle, "env.episode: loop (its best cycle)"
+    seam = cycle_seam_m(ref, cycle)
+    if seam <= cycle_tolerance_m:
+        return "loop", cycle, f"its best cycle closes within {seam:.3f} m"
+    return "whole", whole, f"no cycle closes (best {seam:.3f} m > {cycle_tolerance_m:g} m)"
+
+
+def _velocities(q: np.ndarray, dt: float, nv: int, nxt: np.ndarray, prv: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """generalized velocities (N, nv) from neighbours ``nxt``/``prv`` of each row, ``scale`` (N,)
+    the inverse of their time apart (central: 1 / 2 dt; one-sided: 1 / dt)"""
+    qd = np.zeros((len(q), nv))
+    qd[:, :3] = (nxt[:, :3] - prv[:, :3]) * scale[:, None]
+    qd[:, 6:] = (nxt[:, 7:] - prv[:, 7:]) * scale[:, None]
+    r, rn, rp = Rotation.from_quat(q[:, 3:7]), Rotation.from_quat(nxt[:, 3:7]), Rotation.from_quat(prv[:, 3:7])
+    qd[:, 3:6] = ((r.inv() * rn).as_rotvec() - (r.inv() * rp).as_rotvec()) * scale[:, None]  # body frame
+    return qd
+
+
 def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=torch.float32,
-                  min_cycle_seconds: float = 0.8) -> Playback:
-    """Cut a non-looping reference to its best cycle, blend the seam, resample to ``hz`` and
-    tabulate (see the module docstring)."""
-    cycle = (0, ref.frame_count - 1)
-    if not ref.loop:
-        cycle = find_cycle(ref, min_cycle_seconds)
+                  min_cycle_seconds: float = 0.8, episode: str = "auto",
+                  cycle_tolerance_m: float = 0.05) -> Playback:
+    """A looped cycle (cut from a non-looping reference, its seam blended) or the whole clip
+    once, resampled to ``hz`` and tabulated (see the module docstring and ``choose_episode``)."""
+    mode, cycle, _why = choose_episode(ref, episode, min_cycle_seconds, cycle_tolerance_m)
+    if mode == "whole":
+        return _whole_playback(ref, art, hz, dtype)
+    if cycle != (0, ref.frame_count - 1) or not ref.loop:
         ref = _segment(ref, *cycle)
     qc, disp, period = blend_cycle(ref)
     q, N = resample_cycle(qc, period, hz)
@@ -234,11 +319,40 @@ def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=tor
     prv = np.roll(q, 1, 0)
     nxt[-1, :3] += disp
     prv[0, :3] -= disp
-    qd = np.zeros((N, art.dof_count))
-    qd[:, :3] = (nxt[:, :3] - prv[:, :3]) / (2 * dt)
-    qd[:, 6:] = (nxt[:, 7:] - prv[:, 7:]) / (2 * dt)
-    r, rn, rp = Rotation.from_quat(q[:, 3:7]), Rotation.from_quat(nxt[:, 3:7]), Rotation.from_quat(prv[:, 3:7])
-    qd[:, 3:6] = ((r.inv() * rn).as_rotvec() - (r.inv() * rp).as_rotvec()) / (2 * dt)  # body frame
+    qd = _velocities(q, dt, art.dof_count, nxt, prv, np.full(N, 1.0 / (2 * dt)))
+    return _tabulate(art, q, qd, q_raw, disp, hz, dtype, ref.source, cycle, once=False)
+
+
+def _whole_playback(ref: Reference, art: Articulation, hz: float, dtype) -> Playback:
+    """the whole clip at ``hz`` (first to last frame), then one row of its last pose held still"""
+    q0 = np.array(ref.q, dtype=float)
+    T = len(q0)
+    duration = (T - 1) / ref.fps
+    N = max(2, int(round(duration * hz)) + 1)
+    src_t = np.linspace(0.0, 1.0, T)
+    dst_t = np.linspace(0.0, 1.0, N)
+    q = np.zeros((N, q0.shape[1]))
+    for i in range(q0.shape[1]):
+        if not 3 <= i < 7:
+            q[:, i] = np.interp(dst_t, src_t, q0[:, i])
+    for t in range(1, T):  # one hemisphere, so that Slerp takes the short way
+        if np.dot(q0[t, 3:7], q0[t - 1, 3:7]) < 0:
+            q0[t, 3:7] *= -1
+    q[:, 3:7] = Slerp(src_t, Rotation.from_quat(q0[:, 3:7]))(dst_t).as_quat()
+    dt = 1.0 / hz  # the rows are physics steps apart (the clip stretched by under half a step)
+    nxt = np.concatenate([q[1:], q[-1:]])
+    prv = np.concatenate([q[:1], q[:-1]])
+    scale = np.full(N, 1.0 / (2 * dt))
+    scale[0] = scale[-1] = 1.0 / dt
+    qd = _velocities(q, dt, art.dof_count, nxt, prv, scale)
+    q = np.concatenate([q, q[-1:]])  # the held last pose ...
+    qd = np.concatenate([qd, np.zeros((1, qd.shape[1]))])  # ... standing still
+    disp = q[-1, :3] - q[0, :3]
+    disp[2] = 0.0
+    return _tabulate(art, q, qd, q.copy(), disp, hz, dtype, ref.source, (0, T - 1), once=True)
+
+
+def _tabulate(art, q, qd, q_raw, disp, hz, dtype, source, cycle, *, once: bool) -> Playback:
     kin = TorchKinematics(art, dtype=torch.float64)
     qt, qdt = torch.tensor(q), torch.tensor(qd)
     k = kin(qt, qdt)
@@ -248,5 +362,5 @@ def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=tor
     raw = kin(torch.tensor(q_raw))["body_pos"]
     return Playback(q=t(qt), qd=t(qdt), body_pos=t(k["body_pos"]), body_quat=t(k["body_quat"]),
                     body_vel=t(k["com_vel"]), body_angvel=t(k["body_angvel"]), com_vel=t(com_vel),
-                    displacement=torch.tensor(disp, dtype=dtype), hz=hz, source=ref.source, cycle=cycle,
-                    raw_body_pos=t(raw))
+                    displacement=torch.tensor(disp, dtype=dtype), hz=hz, source=source, cycle=cycle,
+                    raw_body_pos=t(raw), once=once)

@@ -44,7 +44,7 @@ def measure(worlds=(32, 64, 128), threads: int = 2, repeats: int = 3, decisions:
     torch.set_num_threads(1)
     art = load_character("walker")
     ref, _ = load_reference("mocap/walk.bvh", art)
-    pb = make_playback(ref, art)
+    pb = make_playback(ref, art, episode="loop")
     cfg = EnvConfig(sim_threads=threads)
     out = {"threads": threads, "decisions_per_timing": decisions, "worlds": {}}
     for W in worlds:

@@ -63,7 +63,9 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
           seed: int = 0, critic: Critic | None = None, gamma: float = 0.95, lam: float = 0.95,
           critic_lr: float = 1e-3, critic_iters: int = 16, fall_penalty: float = 1.0, ema: float = 0.0,
           critic_warmup: int = 100, target_alpha: float = 0.2,
-          stop_fn: Callable[[list[dict]], bool] | None = None) -> dict:
+          stop_fn: Callable[[list[dict]], bool] | None = None,
+          extend_fn: Callable[[list[dict]], bool] | None = None, extend_env_steps: int = 0,
+          extend_minutes: float = 0.0) -> dict:
     """Train ``policy`` on ``env``; returns the final training state (see :func:`_state`).
 
     ``resume``: a state from a checkpoint (policy, optimizer, env, counters, history).
@@ -81,6 +83,9 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
     average, which the returned state holds as ``ema_policy`` (None without).
     ``stop_fn(history) -> bool``: checked after every iteration; True ends training (the state's
     ``stopped_early`` says so).
+    ``extend_fn(history) -> bool``: a budget that adapts: once ``max_env_steps`` or
+    ``max_minutes`` is spent, training goes on, by up to ``extend_env_steps`` and
+    ``extend_minutes`` more, while it returns True (the state's ``extended`` says whether it did).
     """
     log = log or (lambda s: print(s, file=sys.stderr))
     opt = torch.optim.Adam(policy.parameters(), lr=lr, weight_decay=weight_decay)
@@ -136,12 +141,29 @@ def train(env: ImitationEnv, *, policy: MLPPolicy, horizon: int = 8, lr: float =
             st["target_critic"] = target.state_dict()
         st["ema_policy"] = None if avg is None else avg.state_dict()
         st["stopped_early"] = stopped
+        st["extended"] = extended
         return st
 
     stopped = bool(resume.get("stopped_early", False)) if resume is not None else False
     last_finite = [p.detach().clone() for p in policy.parameters()]
     nan_logged = False
-    while env_steps < max_env_steps and wall() < max_minutes * 60.0 and not stopped:
+    extended = bool(resume.get("extended", False)) if resume is not None else False
+
+    def budget_left() -> bool:
+        nonlocal extended
+        if env_steps < max_env_steps and wall() < max_minutes * 60.0:
+            return True
+        if (extend_fn is None or env_steps >= max_env_steps + extend_env_steps
+                or wall() >= (max_minutes + extend_minutes) * 60.0 or not extend_fn(history)):
+            return False
+        if not extended:
+            log(f"the budget is spent at {env_steps} environment steps and {wall() / 60:.1f} min, but the "
+                f"validation still improves: going on (up to {max_env_steps + extend_env_steps} steps, "
+                f"{max_minutes + extend_minutes:g} min)")
+        extended = True
+        return True
+
+    while not stopped and budget_left():
         cur_lr = _lr_at(lr, lr_final, env_steps / (lr_decay_steps or max_env_steps))
         for g in opt.param_groups:
             g["lr"] = cur_lr

@@ -150,7 +150,7 @@ def native_reference(clip: Clip, art: Articulation) -> Reference | None:
     info = {"convention": "native", "keypoint_error_m": {"mean": float(err.mean()), "max": float(err.max())},
             "limit_violations": violations, "penetration_m": float(max(0.0, -z.min())),
             "frames": int(clip.frame_count), "fps": float(clip.fps), "loop": bool(clip.loop),
-            "character": art.name, "scale": 1.0}
+            "loop_declared": clip.loop, "character": art.name, "scale": 1.0}
     loop = bool(clip.loop) if clip.loop is not None else False
     return Reference(character=art.name, q=q, qd=qd, body_pos=body_pos, contacts=contacts,
                      contact_bodies=tuple(art.body_names[f] for f in feet), fps=clip.fps,

@@ -1082,7 +1082,7 @@ def retarget(clip: Clip, character: Articulation | str, *,
         "frames": int(T), "fps": float(o.fps), "duration_s": float((T - 1) / o.fps),
         "source_frames": int(clip.frame_count), "source_fps": float(clip.fps),
         "character": art.name, "convention": jm.name, "joint_map": jm.source,
-        "scale": float(s), "loop": bool(loop), "loop_distance_m": float(loop_distance),
+        "scale": float(s), "loop": bool(loop), "loop_declared": clip.loop, "loop_distance_m": float(loop_distance),
         "contact_frames": {art.body_names[foot_bodies[side]]: int(contacts[:, k].sum())
                            for k, side in enumerate("lr")},
         "rest_alignment_deg": {k: float(np.degrees(v)) for k, v in beta.items()},

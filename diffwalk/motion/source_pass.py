@@ -27,10 +27,17 @@ names, parents, offsets, channel layout and frame rate are kept):
    penalty spring, 1e5 N/m: a standing walker's foot sinks a few millimetres into it), so that
    the clip's sole rests on the floor instead of in it (``lift``; the metrics report the
    simulated depth too).
+4. **Foot lock.**  The simulated foot slides a little for a frame or two at heel strike and
+   toe-off (a soft ground with friction). Where a foot is in contact in two consecutive frames
+   of the carried motion, its ankle target is moved horizontally by what its lowest contact
+   sphere moved since the frame before, accumulated over the contact, so that the standing
+   foot stays where it was; after lift-off that offset returns to zero within about 0.1 s
+   (:func:`lock_offsets`; at most 3 cm, and ``lock_max_m`` reports the largest used).
 
 Time: the simulation performs the looped cycle of the clip from its start
 (:mod:`diffwalk.learn.playback`); frame ``k`` of the output is simulated time ``k / fps`` (the
-clip's frame rate), for as many frames as the clip has (fewer if the simulation is shorter).
+clip's frame rate), for as many frames as the clip has (fewer if the simulation is shorter); a
+whole clip (``once``, played once and its last pose held) maps time to its frames directly.
 
 Foot contact on a skeleton (:func:`foot_contact`), the same for the input clip and the output:
 each foot joint carries the contact spheres of the character's foot (and toes) it was mapped
@@ -119,10 +126,14 @@ def _fk(parents, L, T):
 
 
 def _time_to_clip_frame(t: np.ndarray, hz: float, cycle_frames: int, cycle: tuple[int, int], ref_fps: float,
-                        clip_fps: float) -> np.ndarray:
-    """fractional clip frame at the same phase of the looped cycle as simulated time t [s]"""
+                        clip_fps: float, once: bool = False) -> np.ndarray:
+    """fractional clip frame at the same phase of the looped cycle as simulated time t [s]
+    (``once``: of the whole clip played once, its last frame held after its end)"""
     u = t * hz
-    phase = np.mod(u, cycle_frames) / cycle_frames
+    if once:
+        phase = np.clip(u / max(cycle_frames - 1, 1), 0.0, 1.0)
+    else:
+        phase = np.mod(u, cycle_frames) / cycle_frames
     ref_frame = cycle[0] + phase * (cycle[1] - cycle[0])
     return ref_frame / ref_fps * clip_fps
 
@@ -206,13 +217,20 @@ def _subtree(parents, root: int) -> set[int]:
 
 
 def source_motion(clip: Clip, art: Articulation, ref, q_sim: np.ndarray, hz: float, *, cycle: tuple[int, int],
-                  cycle_frames: int, smap: SourceMap | None = None, lift: bool = True
-                  ) -> tuple[Clip, SourceMap]:
+                  cycle_frames: int, smap: SourceMap | None = None, lift: bool = True, once: bool = False,
+                  foot_lock: bool = False, ankle_offset: dict | None = None) -> tuple[Clip, SourceMap]:
     """The simulated motion ``q_sim`` (nf, nq) at ``hz`` on the skeleton of ``clip`` (module
     docstring). ``ref``: the reference the run tracked (the clip on the character); ``cycle``
     and ``cycle_frames``: the playback's cycle (reference frames) and its length in physics
     steps; ``lift``: raise each ankle target by the depth its simulated foot's contact spheres
-    are pressed into the soft ground (step 3). Returns the clip and the map used."""
+    are pressed into the soft ground (step 3); ``foot_lock``: step 4 (``lock_offsets``);
+    ``ankle_offset``: per side ("l", "r") an offset (M, 3) added to the ankle targets. Returns
+    the clip and the map used."""
+    if foot_lock:
+        first, sm = source_motion(clip, art, ref, q_sim, hz, cycle=cycle, cycle_frames=cycle_frames, smap=smap,
+                                  lift=lift, once=once)
+        return source_motion(clip, art, ref, q_sim, hz, cycle=cycle, cycle_frames=cycle_frames, smap=sm, lift=lift,
+                             once=once, ankle_offset=lock_offsets(first, sm))
     sm = smap or SourceMap(clip, art, ref)
     q_sim = np.atleast_2d(np.asarray(q_sim, dtype=float))
     nf = len(q_sim)
@@ -228,7 +246,7 @@ def source_motion(clip: Clip, art: Articulation, ref, q_sim: np.ndarray, hz: flo
     P_sim = (1.0 - w) * Ps[i0] + w * Ps[i1]
     q_simb = _nlerp(qs[i0], qs[i1], w)
     # the clip's own local motion at the same phase
-    f_in = _time_to_clip_frame(t, hz, cycle_frames, cycle, ref.fps, clip.fps)
+    f_in = _time_to_clip_frame(t, hz, cycle_frames, cycle, ref.fps, clip.fps, once)
     L, Tl = _interp_clip(clip, f_in)
     L, Tl = L.copy(), Tl.copy()
     parents = clip.parents
@@ -255,6 +273,8 @@ def source_motion(clip: Clip, art: Articulation, ref, q_sim: np.ndarray, hz: flo
         target = sm.to_clip(P_sim[:, b_foot])
         if lift:
             target[:, 2] += sm.sim_depth(P_sim, q_simb, s) / sm.scale
+        if ankle_offset is not None:
+            target = target + ankle_offset[s][:M]
         W, P = _fk(parents, L, Tl)
         H, K, A = P[:, jt], P[:, js], P[:, jf]
         uu, vv = H - K, A - K
@@ -290,6 +310,55 @@ def source_motion(clip: Clip, art: Articulation, ref, q_sim: np.ndarray, hz: flo
                fps=clip.fps, source=f"{clip.source} (physics pass)", units_scale=clip.units_scale,
                up_axis=clip.up_axis, end_sites=clip.end_sites)
     return out, sm
+
+
+# ------------------------------------------------------------------------------------ foot lock
+
+LOCK_RELEASE_S = 0.05
+"""the time constant [s] with which a foot's lock offset returns to zero once it lifts"""
+LOCK_MAX_M = 0.03
+"""the largest horizontal offset [m] by which a lock moves a foot away from the simulated one"""
+
+
+def _foot_points(clip: Clip, smap: SourceMap, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """(T, n, 3) world positions of a foot's contact spheres and (T, n) their heights above the
+    floor (the lowest point of each sphere)"""
+    W, P = clip.world_rotations(), clip.world_positions()
+    j, local, radius = smap.feet[side]
+    pts = P[:, j, None] + quat_rotate(W[:, j, None], local[None])
+    return pts, pts[..., 2] - radius[None] - smap.floor_z
+
+
+def lock_offsets(clip: Clip, smap: SourceMap, contact_height: float = CONTACT_HEIGHT_M,
+                 contact_speed: float = CONTACT_SPEED_M_S, release_s: float = LOCK_RELEASE_S,
+                 max_m: float = LOCK_MAX_M) -> dict:
+    """Step 4, foot locking: per foot a horizontal offset (T, 3) of the ankle target that holds
+    a standing foot still. Where the foot is in contact in two consecutive frames (as
+    ``foot_contact`` counts skate), the offset takes away the horizontal move of its lowest
+    sphere since the frame before (it accumulates over the contact, so that sphere stays where
+    it was; a heel-to-toe roll moves the lock to the new lowest sphere where it is); once the
+    foot lifts, the offset returns to zero with the time constant ``release_s``. It is clipped
+    to ``max_m``: a foot that really slides keeps the simulation's slide beyond that."""
+    out = {}
+    decay = math.exp(-1.0 / max(release_s * clip.fps, 1e-9))
+    for s in "lr":
+        pts, h = _foot_points(clip, smap, s)
+        T = len(h)
+        low = h.min(axis=1)
+        lowest = np.argmin(h, axis=1)
+        c = np.zeros((T, 3))
+        for f in range(1, T):
+            step = pts[f, lowest[f], :2] - pts[f - 1, lowest[f], :2]
+            if low[f] < contact_height and low[f - 1] < contact_height and \
+                    np.linalg.norm(step) * clip.fps < contact_speed:
+                c[f, :2] = c[f - 1, :2] - step
+                n = np.linalg.norm(c[f, :2])
+                if n > max_m:
+                    c[f, :2] *= max_m / n
+            else:
+                c[f, :2] = c[f - 1, :2] * decay
+        out[s] = c
+    return out
 
 
 # ------------------------------------------------------------------------------------ metrics
@@ -391,11 +460,14 @@ def write_bvh_like(template: str | os.PathLike, clip: Clip, path: str | os.PathL
 
 
 def write_source_bvh(clip_path: str | os.PathLike, art: Articulation, ref, q_sim: np.ndarray, hz: float,
-                     path: str | os.PathLike, *, cycle: tuple[int, int], cycle_frames: int) -> dict:
+                     path: str | os.PathLike, *, cycle: tuple[int, int], cycle_frames: int,
+                     once: bool = False) -> dict:
     """Read the input clip again, carry ``q_sim`` onto its skeleton, write it to ``path`` in the
     input's own layout and return the metrics: ``input`` and ``output`` foot contact on that
     skeleton (the whole input clip), ``output_without_lift`` (the same carried without step 3's
-    lift: the simulated feet as deep in the soft ground as they were), the ratio of their skates, frames, and the map."""
+    lift and step 4's lock: the simulated feet as deep in the soft ground as they were),
+    ``output_without_lock`` (lifted, not locked), ``lock_max_m`` (the largest horizontal offset
+    step 4 gave a foot), the ratio of the output's and the input's skates, frames, and the map."""
     from .bvh import read_bvh
 
     clip_path = Path(clip_path)
@@ -404,13 +476,19 @@ def write_source_bvh(clip_path: str | os.PathLike, art: Articulation, ref, q_sim
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip = read_bvh(clip_path)
-    out, sm = source_motion(clip, art, ref, q_sim, hz, cycle=cycle, cycle_frames=cycle_frames)
+    kw = dict(cycle=cycle, cycle_frames=cycle_frames, once=once)
+    unlocked, sm = source_motion(clip, art, ref, q_sim, hz, **kw)
+    offsets = lock_offsets(unlocked, sm)
+    out, _ = source_motion(clip, art, ref, q_sim, hz, smap=sm, ankle_offset=offsets, **kw)
     write_bvh_like(clip_path, out, path)
     m_in = foot_contact(clip, sm)
     m_out = foot_contact(out, sm)
-    unlifted, _ = source_motion(clip, art, ref, q_sim, hz, cycle=cycle, cycle_frames=cycle_frames, smap=sm, lift=False)
+    unlifted, _ = source_motion(clip, art, ref, q_sim, hz, smap=sm, lift=False, **kw)
     m_sim = foot_contact(unlifted, sm)  # the simulated feet as they are, pressed into the soft ground
+    m_unlocked = foot_contact(unlocked, sm)  # lifted, not locked
     ratio = (m_out["foot_skate_m"]["mean"] / m_in["foot_skate_m"]["mean"]) if m_in["foot_skate_m"]["mean"] > 0 else None
+    lock = max(float(np.linalg.norm(o[:, :2], axis=-1).max()) if len(o) else 0.0 for o in offsets.values())
     return {"file": Path(path).name, "frames": out.frame_count, "fps": out.fps, "input": m_in, "output": m_out,
-            "output_without_lift": m_sim, "skate_output_over_input": ratio, "scale": sm.scale,
+            "output_without_lift": m_sim, "output_without_lock": m_unlocked, "lock_max_m": lock,
+            "skate_output_over_input": ratio, "scale": sm.scale,
             "floor_z_m": sm.floor_z, "mapped_joints": {c: clip.joint_names[j] for c, j in sorted(sm.canonical.items())}}

@@ -63,7 +63,8 @@ def write_run_outputs(ev, art, pb, ref, clip_path: str, out: Path, traj: dict, h
         from ..motion.source_pass import write_source_bvh
 
         res["motion_source"] = _timed("motion_source.bvh", lambda: write_source_bvh(
-            clip_path, art, ref, q, hz, out / "motion_source.bvh", cycle=tuple(pb.cycle), cycle_frames=pb.frames), log)
+            clip_path, art, ref, q, hz, out / "motion_source.bvh", cycle=tuple(pb.cycle), cycle_frames=pb.frames,
+            once=pb.once), log)
     else:
         res["motion_source"] = {"skipped": "the clip is not a BVH file"}
     res["wall_seconds"] = sum(v.get("wall_seconds", 0.0) for v in res.values() if isinstance(v, dict))

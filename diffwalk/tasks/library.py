@@ -67,7 +67,7 @@ def build_library(problem, art, hz: float, dtype=torch.float32, log=None) -> tup
         if not path.is_file():
             raise FileNotFoundError(f"{problem.source or 'problem'}: style.gaits: {src.clip}: no such file")
         ref, how = load_reference(path, art)
-        pb = make_playback(ref, art, hz=hz, dtype=torch.float64)
+        pb = make_playback(ref, art, hz=hz, dtype=torch.float64, episode="loop")
         g = gait_from_playback(pb, src.name or "gait")
         if not src.name:
             g.name = _direction_name(g)

@@ -116,7 +116,7 @@ def make_setup(prob, log=None) -> Setup:
             ref, how = load_reference(path, art)
         except MotionError as e:
             raise ProblemError(f"{prob.source}: reference.clip: {e}") from None
-        playback = make_playback(ref, art, hz=hz, dtype=torch.float64)
+        playback = make_playback(ref, art, hz=hz, dtype=torch.float64, episode="loop")
         offset = int(round(prob.reference.phase * playback.frames))
         notes.append(f"reference {path} ({how}); cycle of {playback.frames} physics steps "
                      f"({playback.period:.3f} s)")
