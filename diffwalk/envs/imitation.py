@@ -105,10 +105,9 @@ class ImitationEnv:
         self.clip_contacts: list[str] = []
         """parts allowed on the ground because the clip puts them there (``contacts_from_clip``)"""
         if cfg.contacts_from_clip and cfg.terminate_on_contact:
-            n_rows = playback.frames
-            parts = self.observer.clip_contact_parts(playback.q[:n_rows], cfg.contacts_from_clip_m)
+            parts = self.observer.clip_contact_parts(playback.reference_states(), cfg.contacts_from_clip_m)
             self.clip_contacts = self.observer.allow(parts)
-        self.hold_steps = int(round(cfg.hold_seconds * cfg.physics_hz)) if playback.once else 0
+        self.hold_steps = int(round(cfg.hold_seconds * cfg.physics_hz))
         """whole-clip episodes end this many physics steps after the clip's last frame"""
         n_terrain = 1 if self.terrain is None else len(self.terrain)
         self.terrain_index = torch.arange(int(worlds), dtype=torch.long) % n_terrain
@@ -261,7 +260,7 @@ class ImitationEnv:
         if phase_steps is not None:
             k0 = torch.as_tensor(phase_steps, dtype=torch.long).expand(W)
         elif self.cfg.random_start:
-            k0 = torch.randint(0, self.playback.frames, (W,), generator=self.generator)
+            k0 = self.playback.random_start(W, self.generator)
         else:
             k0 = torch.zeros(W, dtype=torch.long)
         self.k = torch.where(mask, k0, self.k)
@@ -382,10 +381,8 @@ class ImitationEnv:
             for c in causes.values():
                 term = term | c
             reward = torch.where(term, torch.full_like(pe, -1.0), self.deepmimic(kin, ref)[0])
-            trunc = self.t >= self.max_decisions
-            if self.playback.once:  # a whole clip: the episode ends hold_seconds after its last frame
-                trunc = trunc | (self.k >= self.playback.frames + self.hold_steps)
-            trunc = trunc & ~term
+            # a whole clip's episode also ends hold_seconds after its last frame
+            trunc = ((self.t >= self.max_decisions) | self.playback.ended(self.k, self.hold_steps)) & ~term
         return StepResult(loss=loss, terms=terms, reward=reward, pose_error=pe, terminated=term, truncated=trunc,
                           causes=causes, substates=subs)
 

@@ -21,7 +21,7 @@ import numpy as np
 from ..envs.imitation import ImitationEnv
 from .config import RobustnessConfig
 from .metrics import effort_metrics, motion_metrics, reference_scale, summarise
-from .robustness import default_fall_height, run_model_tests, run_pushes, spread_starts
+from .robustness import default_fall_height, run_model_tests, run_pushes
 from .rollout import Perturbation, playback_rollout
 
 VALIDATION_SEED = 7919
@@ -38,7 +38,7 @@ class Validator:
     def __init__(self, art, playback, env_cfg, loss_cfg, eval_cfg, seconds: float, starts: int = 16,
                  threads: int | None = None):
         self.env = ImitationEnv(art, playback, env_cfg, loss_cfg, worlds=starts, seed=0, sim_threads=threads)
-        self.starts = spread_starts(playback.frames, starts, offset=0.5)
+        self.starts = playback.spread(starts, offset=0.5)
         self.seconds = seconds
         self.noise = eval_cfg.validation_noise
         self.push = eval_cfg.validation_push_n_per_kg * float(art.total_mass)
@@ -87,7 +87,7 @@ def test_rollouts(policy, art, playback, env_cfg, loss_cfg, eval_cfg, *, seconds
     seconds = eval_cfg.seconds if seconds is None else seconds
     S = eval_cfg.starts
     env = ImitationEnv(art, playback, env_cfg, loss_cfg, worlds=S, seed=0, sim_threads=threads)
-    starts = spread_starts(playback.frames, S)
+    starts = playback.spread(S)
     ro = playback_rollout(policy, env, starts, seconds, effort=True, fall_height_m=fall_height(art, eval_cfg))
     mm = motion_metrics(ro, env)
     mb = motion_metrics(ro, env, until_fall=True)
@@ -142,7 +142,7 @@ def robustness(policy, art, playback, env_cfg, loss_cfg, eval_cfg, rcfg: Robustn
         if progress:
             progress(f"MuJoCo: {rcfg.mujoco_starts} starts x {rcfg.mujoco_seconds:g} s")
         env1 = make_env(1)
-        starts = spread_starts(playback.frames, rcfg.mujoco_starts)
+        starts = playback.spread(rcfg.mujoco_starts)
         out["mujoco"] = mujoco_rollouts(policy, env1, starts, rcfg.mujoco_seconds, fall)
         env1.close()
     t3 = time.perf_counter()

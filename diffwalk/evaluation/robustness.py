@@ -63,7 +63,7 @@ def run_model_tests(policy: Callable, make_env: Callable[[int], ImitationEnv], c
     S = cfg.starts
     W = len(tests) * S
     env = make_env(W)
-    starts = np.tile(spread_starts(env.playback.frames, S), len(tests))
+    starts = np.tile(env.playback.spread(S), len(tests))
     an = np.zeros(W)
     on = np.zeros(W)
     sc = np.ones((W, 4))

@@ -117,6 +117,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--camera", choices=("follow", "fixed"), default=None,
                         help="the video's camera: follow the character (default) or fixed over the whole path, "
                              "so that the travel shows (eval.video_camera)")
+    parser.add_argument("--multi", action="store_true",
+                        help="one tracker for all the clips given (files, folders, globs): one policy, conditioned "
+                             "on the reference, tested per clip (diffwalk.learn.multi)")
+    parser.add_argument("--track", nargs="+", default=None, metavar="CLIP",
+                        help="with --multi: clips not trained on, tracked by the same policy without retraining")
     from .batch import add_arguments as batch_arguments
 
     batch_arguments(parser)
@@ -227,6 +232,16 @@ class _Writer:
         self.tb.close()
 
 
+def _finish_history(out: Path, histories: dict, art, cfg: ImitateConfig, what: str) -> None:
+    """history.csv and learning_curve.png of a run"""
+    from .plots import learning_curves
+
+    learning_curves(histories, out / "learning_curve.png",
+                    title=f"{art.name} imitating {what}: validation ({cfg.eval.starts} starts, action noise "
+                          f"{cfg.eval.validation_noise:g}) during training")
+    _write_history(out, histories)
+
+
 def _write_history(out: Path, histories: dict[str, list[dict]]) -> None:
     keys = sorted({k for h in histories.values() for m in h for k in m})
     with atomic_open(out / "history.csv", "w", newline="") as f:
@@ -278,6 +293,12 @@ def run(args) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    if getattr(args, "multi", False):
+        from .multi import run_multi
+
+        return run_multi(args)
+    if getattr(args, "track", None):
+        raise UsageError("--track needs --multi (a tracker trained on several clips)")
     if isinstance(args.clip, list):  # the command line: one clip, or a batch (diffwalk.learn.batch)
         from .batch import is_batch, run_batch
 

@@ -164,6 +164,28 @@ class Playback:
         a loop; once, half the phase (start and held end are distinct points)"""
         return self.phase(k) * 0.5 if self.once else self.phase(k)
 
+    def ended(self, k: torch.Tensor, hold_steps: int) -> torch.Tensor:
+        """(W,) bool: physics steps ``k`` past the end of an episode (a whole clip: ``hold_steps``
+        after its last frame; a loop never ends)"""
+        k = torch.as_tensor(k, dtype=torch.long)
+        if self.once:
+            return k >= self.frames + int(hold_steps)
+        return torch.zeros(k.shape, dtype=torch.bool)
+
+    def random_start(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """(n,) physics steps of random episode starts (reference state initialisation): any
+        frame of the cycle or of the clip"""
+        return torch.randint(0, self.frames, (int(n),), generator=generator)
+
+    def spread(self, n: int, offset: float = 0.0) -> np.ndarray:
+        """(n,) physics steps of ``n`` starts spread evenly over the cycle or the clip (``offset``
+        in units of their spacing)"""
+        return ((np.arange(n) + offset) * self.frames / n).astype(int) % self.frames
+
+    def reference_states(self) -> torch.Tensor:
+        """(N, nq) every frame of the cycle or the clip (not the held pose)"""
+        return self.q[:self.frames]
+
     def at(self, k: torch.Tensor) -> dict[str, torch.Tensor]:
         """The reference at physics steps ``k`` (int tensor (W,)): q, qd, body_pos, body_quat,
         body_vel, body_angvel, com_vel, each with a leading W; positions moved by whole cycles."""
