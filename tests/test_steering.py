@@ -94,6 +94,7 @@ def test_shipped_schedule_is_valid():
     ("task: fly\n", "task: expected one of steer, imitate"),
     ("task: imitate\n", "needs clip"),
     ("task: imitate\nclip: a.bvh\ngradient: {wrolds: 3}\n", "unknown key(s) 'wrolds'"),
+    ("task: steer\nstyle: {gaits: [{clip: x.bvh}]}\nenv: {episode: whole}\n", "env.episode: applies to imitating"),
 ])
 def test_bad_problem_is_one_line(tmp_path, text, needle):
     from diffwalk.problems import ProblemFileError, load

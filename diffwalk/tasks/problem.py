@@ -198,6 +198,10 @@ class SteerEvalConfig(ConfigBase):
         _range(n, "segment_seconds", self.segment_seconds, lo=0.5)
 
 
+IMITATION_ONLY_ENV_KEYS = ("episode", "hold_seconds", "cycle_tolerance_m", "contacts_from_clip", "contacts_from_clip_m")
+"""``env`` keys of how a clip is played, which a steering problem refuses (it has no clip)"""
+
+
 @dataclass(frozen=True)
 class SteerProblem(ConfigBase):
     """A steering problem (see the module docstring)."""
@@ -246,6 +250,10 @@ class SteerProblem(ConfigBase):
                 raise ConfigError(f"{n}.rewards: {e.args[0]}") from None
         if not self.style.gaits and not self.rewards:
             raise ConfigError(f"{n}: neither style.gaits nor rewards: nothing to learn")
+        base = EnvConfig()
+        for key in IMITATION_ONLY_ENV_KEYS:  # how a clip is played: a steering problem has no clip
+            if getattr(self.env, key) != getattr(base, key):
+                raise ConfigError(f"{n}.env.{key}: applies to imitating a clip, not to a steering problem")
 
     def reward_config(self):
         if not self.rewards:
