@@ -181,3 +181,24 @@ def test_imitate_quick_on_a_one_off_clip(tmp_path, path):
     assert m["reference"]["clip_contacts"] == []
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["eval"]["seconds"] == pytest.approx(m["test/seconds"], abs=0.05)
+
+
+def test_a_clip_beyond_a_joint_limit_starts_inside_it(h3d):
+    """DeepMimic's backflip holds a shoulder 1.8 rad beyond its limit during the flip: worlds put
+    on it start within the limits, and none is thrown apart by the limit's spring"""
+    cfg = EnvConfig().for_character(h3d)
+    ref, _ = load_reference("mocap/deepmimic/humanoid3d_backflip.txt", h3d)
+    pb = make_playback(ref, h3d, hz=cfg.physics_hz)
+    lo, hi = np.asarray(h3d.dof_lower[6:]), np.asarray(h3d.dof_upper[6:])
+    q = pb.q[:pb.frames, 7:].double().numpy()
+    assert ((q < lo - 1e-6) | (q > hi + 1e-6)).any()  # the clip itself is beyond
+    W = pb.frames
+    env = ImitationEnv(h3d, pb, cfg, worlds=W, seed=0)
+    env.reset(torch.ones(W, dtype=torch.bool), phase_steps=torch.arange(W))
+    qs = env.q[:, 7:].double().numpy()
+    assert np.all(qs >= lo - 1e-6) and np.all(qs <= hi + 1e-6)
+    for _ in range(3):
+        r = env.step(torch.zeros(W, env.action_size))
+        assert bool(torch.isfinite(env.qd).all()) and float(env.qd.abs().max()) < 1e3
+        assert bool(torch.isfinite(r.loss).all())
+    env.close()

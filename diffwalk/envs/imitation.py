@@ -125,6 +125,8 @@ class ImitationEnv:
         self._kd = torch.tensor(np.array(art.dof_drive_damping)[driven], dtype=self.dtype)
         self._dof_joint = torch.tensor(np.array(art.dof_joint)[driven], dtype=torch.long)
         self._lim2 = torch.tensor(np.maximum(np.array(art.joint_max_force, dtype=float), 1e-9) ** 2, dtype=self.dtype)
+        self._q_lo = torch.tensor(np.asarray(art.dof_lower)[6:], dtype=self.dtype)
+        self._q_hi = torch.tensor(np.asarray(art.dof_upper)[6:], dtype=self.dtype)
         self.lo = torch.tensor(np.asarray(art.dof_lower)[driven], dtype=self.dtype)
         self.hi = torch.tensor(np.asarray(art.dof_upper)[driven], dtype=self.dtype)
         self.mass = torch.tensor(np.asarray(art.body_mass), dtype=self.dtype)
@@ -240,7 +242,11 @@ class ImitationEnv:
     def _put_reference(self, mask: torch.Tensor, k: torch.Tensor) -> None:
         r = self.ref(k)
         m = mask[:, None]
-        self.q = torch.where(m, r["q"], self.q)
+        # a clip beyond a joint's limit starts inside it (DeepMimic's backflip has a shoulder 1.8 rad
+        # beyond; started there, the limit's spring throws the body apart)
+        q_ref = r["q"].clone()
+        q_ref[:, 7:] = torch.minimum(torch.maximum(q_ref[:, 7:], self._q_lo), self._q_hi)
+        self.q = torch.where(m, q_ref, self.q)
         self.qd = torch.where(m, r["qd"], self.qd)
         self.strength = torch.where(m, torch.ones_like(self.strength), self.strength)
         self._kin = None
@@ -372,6 +378,8 @@ class ImitationEnv:
             finite = torch.isfinite(q.detach()).all(1) & torch.isfinite(qd.detach()).all(1)
             dh = (q.detach()[:, 2] - ref["q"][:, 2]).abs()
             dxy = torch.linalg.vector_norm(q.detach()[:, :2] - ref["q"][:, :2], dim=-1)
+            # non-finite: the state, or a loss that overflowed (an exploding but still finite state)
+            finite = finite & torch.isfinite(loss.detach())
             causes = {"nonfinite": ~finite | ~torch.isfinite(pe), "pose_error": pe > self.cfg.reset_pose_error_m,
                       "root_height": dh > self.cfg.reset_root_height_m,
                       "root_offset": (dxy > self.cfg.reset_root_offset_m) & self.cfg.track_root_xy}

@@ -77,9 +77,10 @@ PASSED = {"character": ("--character", "value"), "strength": ("--strength", "val
           "seeds": ("--seeds", "list"), "steps": ("--steps", "value"), "minutes": ("--minutes", "value"),
           "config": ("--config", "value"), "set": ("--set", "repeat"), "no_robustness": ("--no-robustness", "flag"),
           "video": ("--video", "value"), "camera": ("--camera", "value")}
-OWN = {"clip", "out", "overwrite", "resume", "no_progress", "workers", "ray"}
+OWN = {"clip", "out", "overwrite", "resume", "no_progress", "workers", "ray", "multi", "track"}
 """options the batch handles itself (``--overwrite`` and ``--resume`` per clip, ``--no-progress``
-always for the clips)"""
+always for the clips; ``--multi`` and ``--track`` never reach a batch: they are one tracker's
+run, ``diffwalk.learn.multi``)"""
 
 
 def add_arguments(parser) -> None:

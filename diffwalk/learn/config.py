@@ -258,8 +258,9 @@ class GradientConfig(ConfigBase):
     improves: a new best score, by at least ``extend_min_gain``, among the last
     ``extend_window`` validations (a hard clip that is still learning; one that is already good
     and stable has stopped by ``stop_after`` before)"""
-    extend_window: int = 5
-    """the validations in which a new best must have come for training to go on"""
+    extend_window: int = 10
+    """the validations in which a new best must have come for training to go on (10: about 100k
+    environment steps at the default 32 worlds)"""
     extend_min_gain: float = 0.01
     """how much better than every earlier validation's score that best must be (the score: the
     share of starts without a fall, minus 0.1 x the pose error plus a tenth of the root error)"""
