@@ -165,7 +165,19 @@ def test_same_seed_same_result(walker, playback):
     assert any(not torch.equal(a, b) for a, b in zip(p1.state_dict().values(), p3.state_dict().values()))
 
 
-def test_nan_guard_skips_poisoned_batch(walker, playback):
+class _NanGradient(torch.autograd.Function):
+    """the identity forward, NaN backward: a batch whose gradient alone is not finite"""
+
+    @staticmethod
+    def forward(ctx, x):
+        return x.clone()
+
+    @staticmethod
+    def backward(ctx, g):
+        return g * float("nan")
+
+
+def _poisoned_training(walker, playback, poison):
     torch.manual_seed(0)
     env = ImitationEnv(walker, playback, worlds=4, seed=0)
     pol = MLPPolicy(env.observation_size, env.action_size, PolicyConfig(hidden=(32,)))
@@ -176,7 +188,7 @@ def test_nan_guard_skips_poisoned_batch(walker, playback):
         calls["n"] += 1
         loss, terms = real(kin, ref, action, *rest)
         if calls["n"] == 3:  # the second iteration's first decision (horizon 2)
-            loss = loss + float("nan")
+            loss = poison(loss)
         return loss, terms
 
     env.imitation_loss = poisoned
@@ -187,14 +199,32 @@ def test_nan_guard_skips_poisoned_batch(walker, playback):
 
     state = train(env, policy=pol, horizon=2, max_env_steps=24, progress_fn=snap, log=logs.append)
     env.close()
+    assert all(torch.isfinite(v).all() for v in pol.state_dict().values())
+    assert torch.isfinite(env.q).all()
+    return state, snaps, logs
+
+
+def test_nan_guard_skips_poisoned_batch(walker, playback):
+    state, snaps, logs = _poisoned_training(walker, playback, _NanGradient.apply)
     assert state["skipped_batches"] == 1
     assert len(logs) == 1 and "skipped" in logs[0] and "iteration 1" in logs[0]
-    assert np.isnan(state["history"][1]["train/loss"])
+    assert np.isnan(state["history"][1]["train/grad_norm"])
     for k in snaps[0]:  # the poisoned iteration left the weights as they were
         assert torch.equal(snaps[0][k], snaps[1][k]), k
     assert any(not torch.equal(snaps[1][k], snaps[2][k]) for k in snaps[1])  # training went on
-    assert all(torch.isfinite(v).all() for v in pol.state_dict().values())
-    assert torch.isfinite(env.q).all()
+
+
+def test_a_world_whose_loss_overflows_is_left_out(walker, playback):
+    """a world whose loss is not finite (an exploding but finite state) is replayed and left out
+    of the loss, like a non-finite state: the batch's other worlds still train"""
+
+    def one_world(loss):
+        return loss + torch.tensor([float("inf"), 0.0, 0.0, 0.0], dtype=loss.dtype)
+
+    state, snaps, logs = _poisoned_training(walker, playback, one_world)
+    assert state["skipped_batches"] == 0 and state["nan_world_resets"] == 1
+    assert np.isfinite(state["history"][1]["train/loss"])
+    assert any(not torch.equal(snaps[0][k], snaps[1][k]) for k in snaps[0])  # that iteration trained
 
 
 def test_both_methods_in_one_run(tmp_path):

@@ -75,8 +75,9 @@ def test_an_environment_on_many_clips(setup):
     assert c.tolist() == [0, 1, 0, 1, 0, 1]
     # each world starts on its own clip's reference
     for w in range(6):
-        want = (a if c[w] == 0 else b).at(MultiPlayback.split(env.k[w:w + 1])[1])["q"][0]
-        torch.testing.assert_close(env.q[w], want.to(env.q.dtype))
+        want = (a if c[w] == 0 else b).at(MultiPlayback.split(env.k[w:w + 1])[1])["q"][0].clone()
+        want[7:] = torch.clamp(want[7:], torch.as_tensor(art.dof_lower[6:]), torch.as_tensor(art.dof_upper[6:]))
+        torch.testing.assert_close(env.q[w], want.to(env.q.dtype))  # (inside the joint limits)
     from diffwalk.learn.observations import observation_groups
 
     obs = env.observe()
