@@ -104,9 +104,8 @@ class ImitationEnv:
                                  cfg.root_offset_clip_m if cfg.track_root_xy else 0.0, terrain=self.terrain)
         self.clip_contacts: list[str] = []
         """parts allowed on the ground because the clip puts them there (``contacts_from_clip``)"""
-        states = getattr(playback, "reference_states", None)  # (a steering task's reference has no clip)
-        if cfg.contacts_from_clip and cfg.terminate_on_contact and states is not None:
-            parts = self.observer.clip_contact_parts(states(), cfg.contacts_from_clip_m)
+        if cfg.contacts_from_clip and cfg.terminate_on_contact:
+            parts = self.observer.clip_contact_parts(playback.reference_states(), cfg.contacts_from_clip_m)
             self.clip_contacts = self.observer.allow(parts)
         self.hold_steps = int(round(cfg.hold_seconds * cfg.physics_hz))
         """whole-clip episodes end this many physics steps after the clip's last frame"""
@@ -391,11 +390,7 @@ class ImitationEnv:
                 term = term | c
             reward = torch.where(term, torch.full_like(pe, -1.0), self.deepmimic(kin, ref)[0])
             # a whole clip's episode also ends hold_seconds after its last frame
-            trunc = self.t >= self.max_decisions
-            ended = getattr(self.playback, "ended", None)  # (a steering task's reference never ends)
-            if ended is not None:
-                trunc = trunc | ended(self.k, self.hold_steps)
-            trunc = trunc & ~term
+            trunc = ((self.t >= self.max_decisions) | self.playback.ended(self.k, self.hold_steps)) & ~term
         return StepResult(loss=loss, terms=terms, reward=reward, pose_error=pe, terminated=term, truncated=trunc,
                           causes=causes, substates=subs)
 

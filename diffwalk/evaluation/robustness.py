@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 
 from ..envs.imitation import ImitationEnv
+from ..learn.playback import spread_starts
 from .config import RobustnessConfig
 from .metrics import motion_metrics
 from .rollout import Perturbation, playback_rollout
@@ -35,11 +36,6 @@ def path_frame(env: ImitationEnv) -> tuple[np.ndarray, np.ndarray]:
         d = np.array([np.cos(yaw), np.sin(yaw)])
     f = d / np.linalg.norm(d)
     return np.array([f[0], f[1], 0.0]), np.array([-f[1], f[0], 0.0])
-
-
-def spread_starts(frames: int, n: int, offset: float = 0.0) -> np.ndarray:
-    """physics steps of ``n`` phase starts spread evenly over a cycle of ``frames``"""
-    return ((np.arange(n) + offset) * frames / n).astype(int) % frames
 
 
 def model_tests(cfg: RobustnessConfig) -> list[tuple[str, dict]]:

@@ -310,9 +310,7 @@ def run(args) -> int:
 
         return run_seeds(args, run)
     t_run = time.perf_counter()
-    from ..character import load_character
     from ..motion.reference import Reference
-    from .playback import make_playback
     from .reference import load_reference
 
     ckpt = None
@@ -329,12 +327,7 @@ def run(args) -> int:
             raise FileNotFoundError(f"{cfg.clip}: no such file")
         cfg.env.terrain.build()  # a bad terrain (an EXR file) fails before a run directory exists
         out = None
-    art = load_character(cfg.character).with_strength(cfg.strength)
-    env_cfg = cfg.env.for_character(art)
-    cfg = dataclasses.replace(cfg, env=env_cfg, gradient=cfg.gradient.for_env(env_cfg))
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed % (2**32))
+    cfg, art = for_character(cfg)
     if args.resume and (out / "reference.npz").is_file():
         ref = Reference.load(out / "reference.npz")
         retargeter = ref.info.get("retargeter", "reference.npz of the run")
@@ -369,20 +362,33 @@ def run(args) -> int:
     return 0
 
 
+def for_character(cfg: ImitateConfig):
+    """(the configuration with the character's control rate resolved, the character), torch's
+    threads and the seeds set: what a run does before it loads its clips"""
+    from ..character import load_character
+
+    art = load_character(cfg.character).with_strength(cfg.strength)
+    env_cfg = cfg.env.for_character(art)
+    cfg = dataclasses.replace(cfg, env=env_cfg, gradient=cfg.gradient.for_env(env_cfg))
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed % (2**32))
+    return cfg, art
+
+
 def playback_for(ref, art, cfg: ImitateConfig, *, say: bool = True):
     """The reference's playback as ``env.episode`` asks (a loop or the whole clip), and the
     configuration fitted to it: a whole clip's test, validation, noise and model tests and
     MuJoCo rollouts last at most the clip plus ``env.hold_seconds`` (16 starts over the clip:
     each plays to the clip's end and holds its last pose). Returns (playback, config)."""
-    from .playback import choose_episode, make_playback
+    from .playback import make_playback
 
     e = cfg.env
-    mode, cycle, why = choose_episode(ref, e.episode, cycle_tolerance_m=e.cycle_tolerance_m)
     pb = make_playback(ref, art, hz=e.physics_hz, episode=e.episode, cycle_tolerance_m=e.cycle_tolerance_m)
     if say:
         what = (f"the whole clip ({pb.period:.2f} s, then its last pose held {e.hold_seconds:g} s)" if pb.once
-                else f"a loop of frames {cycle[0]}-{cycle[1]} ({pb.period:.2f} s)")
-        print(f"episode: {what}: {why}", file=sys.stderr)
+                else f"a loop of frames {pb.cycle[0]}-{pb.cycle[1]} ({pb.period:.2f} s)")
+        print(f"episode: {what}: {pb.why}", file=sys.stderr)
     if pb.once:
         span = pb.period + e.hold_seconds
         r = cfg.robustness
@@ -487,7 +493,7 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
             "env_steps": int(state["env_steps"]), "train_wall_seconds": float(state["wall_seconds"]),
             "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds,
             "nan_world_resets": int(state.get("nan_world_resets", 0)),
-            "pushes": getattr(env.randomizer, "pushes", 0)}
+            "pushes": getattr(env.randomizer, "pushes", 0), "clip_contacts": env.clip_contacts}
 
 
 def stable(history: list[dict], count: int, pose_error_m: float) -> bool:
@@ -551,7 +557,8 @@ def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: boo
     validate.close()
     # PPO's last policy is the one evaluated (SB3 keeps no copies of earlier ones)
     return {"policy": outp["policy_fn"], "history": outp["history"], "env_steps": int(outp["env_steps"]),
-            "train_wall_seconds": float(outp["wall_seconds"]), "best_validation": best["metrics"]}
+            "train_wall_seconds": float(outp["wall_seconds"]), "best_validation": best["metrics"],
+            "clip_contacts": env.clip_contacts}
 
 
 def _validation_summary(history: list[dict], best: dict | None) -> dict:
@@ -600,11 +607,7 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
                                    "retarget": {k: v for k, v in ref.info.items()
                                                 if k in ("keypoint_error_m", "foot_skate_m", "penetration_m",
                                                          "scale", "marker_error_mean_m", "convention")}}}
-    from ..envs.imitation import ImitationEnv
-
-    probe = ImitationEnv(art, pb, cfg.env, cfg.loss, worlds=1, seed=0, sim_threads=1)
-    summary["reference"]["clip_contacts"] = probe.clip_contacts  # parts the clip puts on the ground
-    probe.close()
+    summary["reference"]["clip_contacts"] = results[primary]["clip_contacts"]  # parts the clip puts on the ground
     trajs = {}
     say = (lambda s: print(s, file=sys.stderr)) if progress else None
     for method, r in results.items():

@@ -31,33 +31,22 @@ from ..errors import UsageError
 from ..rundir import jsonable, make_run_dir, write_json
 
 
-def _names(clips: list[str]) -> list[str]:
-    from .batch import clip_names
-
-    return clip_names(clips)
-
-
-def _load(clip: str, art, cfg, say: bool):
+def _load(clip: str, art, cfg):
     from .imitate import playback_for
     from .reference import load_reference
 
     ref, how = load_reference(clip, art)
     pb, fitted = playback_for(ref, art, cfg, say=False)
-    if say:
-        kind = "whole" if pb.once else "loop"
-        print(f"  {clip}: {ref.frame_count} frames at {ref.fps:g} fps ({how}); {kind}, {pb.period:.2f} s",
-              file=sys.stderr)
+    print(f"  {clip}: {ref.frame_count} frames at {ref.fps:g} fps ({how}); {pb.episode}, {pb.period:.2f} s",
+          file=sys.stderr)
     return ref, pb, fitted
 
 
 def run_multi(args) -> int:
     """the ``--multi`` command (see the module docstring)"""
-    import torch
-
-    from ..character import load_character
-    from .batch import expand_clips
+    from .batch import clip_names, expand_clips
     from .config import ConfigError, ImitateConfig, save_config
-    from .imitate import _finish_history, _load_checkpoint, _run_gradient, resolve_config
+    from .imitate import _finish_history, _load_checkpoint, _run_gradient, for_character, resolve_config
     from .multiclip import MultiPlayback
 
     t_run = time.perf_counter()
@@ -87,20 +76,15 @@ def run_multi(args) -> int:
     if cfg.method != "gradient":
         raise UsageError("--multi trains with the gradient method only (--method gradient)")
     tracks += [t for t in expand_clips(tracks_new) if t not in tracks] if tracks_new else []
-    art = load_character(cfg.character).with_strength(cfg.strength)
-    env_cfg = cfg.env.for_character(art)
-    cfg = dataclasses.replace(cfg, env=env_cfg, gradient=cfg.gradient.for_env(env_cfg))
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed % (2**32))
+    cfg, art = for_character(cfg)
     say = not args.no_progress
     print(f"diffwalk imitate --multi: {len(clips)} clips on {art.name}" +
           (f", {len(tracks)} to track without training" if tracks else ""), file=sys.stderr)
-    loaded = [_load(c, art, cfg, True) for c in clips]  # bad clips fail before a run directory exists
-    tracked = [_load(c, art, cfg, True) for c in tracks]
+    loaded = [_load(c, art, cfg) for c in clips]  # bad clips fail before a run directory exists
+    tracked = [_load(c, art, cfg) for c in tracks]
     if out is None:
         out = make_run_dir(args.out, "imitate-multi", args.overwrite)
-    names = _names(clips + tracks)
+    names = clip_names(clips + tracks)
     (out / "references").mkdir(exist_ok=True)
     for name, (ref, _, _) in zip(names, loaded + tracked):
         if not (out / "references" / f"{name}.npz").is_file():

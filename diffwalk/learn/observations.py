@@ -150,8 +150,9 @@ class Observer:
 
     def allow(self, names) -> list[str]:
         """let the parts ``names`` touch the ground too; returns those that were not allowed"""
-        added = [n for i, n in enumerate(self.art.body_names) if n in set(names) and not bool(self.allowed[i])]
-        self.allowed = self.allowed | torch.tensor([n in set(names) for n in self.art.body_names])
+        want = torch.tensor([n in set(names) for n in self.art.body_names])
+        added = [n for n, new in zip(self.art.body_names, (want & ~self.allowed).tolist()) if new]
+        self.allowed = self.allowed | want
         return added
 
     def contacts(self, k: dict[str, torch.Tensor], index: torch.Tensor | None = None) -> torch.Tensor:

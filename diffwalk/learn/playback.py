@@ -44,6 +44,11 @@ from ..motion.reference import Reference
 from ..sim.torch_bridge import TorchKinematics
 
 
+def spread_starts(frames: int, n: int, offset: float = 0.0) -> np.ndarray:
+    """physics steps of ``n`` phase starts spread evenly over a cycle of ``frames``"""
+    return ((np.arange(n) + offset) * frames / n).astype(int) % frames
+
+
 def _yaw(quat: np.ndarray) -> np.ndarray:
     """heading angle of the x axis of (x, y, z, w) quaternions, (...,)"""
     fwd = Rotation.from_quat(quat.reshape(-1, 4)).apply([1.0, 0.0, 0.0])
@@ -138,6 +143,8 @@ class Playback:
     once: bool = False
     """the whole clip played once, then its last pose held (the tables have N + 1 rows: the
     clip's N frames, then the held pose with zero velocities); False: a looped cycle"""
+    why: str = ""
+    """why the clip is played this way (``choose_episode``)"""
 
     @property
     def frames(self) -> int:
@@ -180,7 +187,7 @@ class Playback:
     def spread(self, n: int, offset: float = 0.0) -> np.ndarray:
         """(n,) physics steps of ``n`` starts spread evenly over the cycle or the clip (``offset``
         in units of their spacing)"""
-        return ((np.arange(n) + offset) * self.frames / n).astype(int) % self.frames
+        return spread_starts(self.frames, n, offset)
 
     def reference_states(self) -> torch.Tensor:
         """(N, nq) every frame of the cycle or the clip (not the held pose)"""
@@ -327,9 +334,9 @@ def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=tor
                   cycle_tolerance_m: float = 0.05) -> Playback:
     """A looped cycle (cut from a non-looping reference, its seam blended) or the whole clip
     once, resampled to ``hz`` and tabulated (see the module docstring and ``choose_episode``)."""
-    mode, cycle, _why = choose_episode(ref, episode, min_cycle_seconds, cycle_tolerance_m)
+    mode, cycle, why = choose_episode(ref, episode, min_cycle_seconds, cycle_tolerance_m)
     if mode == "whole":
-        return _whole_playback(ref, art, hz, dtype)
+        return _whole_playback(ref, art, hz, dtype, why)
     if cycle != (0, ref.frame_count - 1) or not ref.loop:
         ref = _segment(ref, *cycle)
     qc, disp, period = blend_cycle(ref)
@@ -342,10 +349,10 @@ def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=tor
     nxt[-1, :3] += disp
     prv[0, :3] -= disp
     qd = _velocities(q, dt, art.dof_count, nxt, prv, np.full(N, 1.0 / (2 * dt)))
-    return _tabulate(art, q, qd, q_raw, disp, hz, dtype, ref.source, cycle, once=False)
+    return _tabulate(art, q, qd, q_raw, disp, hz, dtype, ref.source, cycle, once=False, why=why)
 
 
-def _whole_playback(ref: Reference, art: Articulation, hz: float, dtype) -> Playback:
+def _whole_playback(ref: Reference, art: Articulation, hz: float, dtype, why: str = "") -> Playback:
     """the whole clip at ``hz`` (first to last frame), then one row of its last pose held still"""
     q0 = np.array(ref.q, dtype=float)
     T = len(q0)
@@ -371,10 +378,10 @@ def _whole_playback(ref: Reference, art: Articulation, hz: float, dtype) -> Play
     qd = np.concatenate([qd, np.zeros((1, qd.shape[1]))])  # ... standing still
     disp = q[-1, :3] - q[0, :3]
     disp[2] = 0.0
-    return _tabulate(art, q, qd, q.copy(), disp, hz, dtype, ref.source, (0, T - 1), once=True)
+    return _tabulate(art, q, qd, q.copy(), disp, hz, dtype, ref.source, (0, T - 1), once=True, why=why)
 
 
-def _tabulate(art, q, qd, q_raw, disp, hz, dtype, source, cycle, *, once: bool) -> Playback:
+def _tabulate(art, q, qd, q_raw, disp, hz, dtype, source, cycle, *, once: bool, why: str = "") -> Playback:
     kin = TorchKinematics(art, dtype=torch.float64)
     qt, qdt = torch.tensor(q), torch.tensor(qd)
     k = kin(qt, qdt)
@@ -385,4 +392,4 @@ def _tabulate(art, q, qd, q_raw, disp, hz, dtype, source, cycle, *, once: bool) 
     return Playback(q=t(qt), qd=t(qdt), body_pos=t(k["body_pos"]), body_quat=t(k["body_quat"]),
                     body_vel=t(k["com_vel"]), body_angvel=t(k["body_angvel"]), com_vel=t(com_vel),
                     displacement=torch.tensor(disp, dtype=dtype), hz=hz, source=source, cycle=cycle,
-                    raw_body_pos=t(raw), once=once)
+                    raw_body_pos=t(raw), once=once, why=why)

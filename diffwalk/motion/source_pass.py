@@ -320,13 +320,35 @@ LOCK_MAX_M = 0.03
 """the largest horizontal offset [m] by which a lock moves a foot away from the simulated one"""
 
 
-def _foot_points(clip: Clip, smap: SourceMap, side: str) -> tuple[np.ndarray, np.ndarray]:
+def _foot_points(clip: Clip, smap: SourceMap, side: str, frames=None) -> tuple[np.ndarray, np.ndarray]:
     """(T, n, 3) world positions of a foot's contact spheres and (T, n) their heights above the
-    floor (the lowest point of each sphere)"""
-    W, P = clip.world_rotations(), clip.world_positions()
+    floor (the lowest point of each sphere); ``frames``: the clip's (world rotations, world
+    positions) if the caller has them"""
+    W, P = frames if frames is not None else (clip.world_rotations(), clip.world_positions())
     j, local, radius = smap.feet[side]
     pts = P[:, j, None] + quat_rotate(W[:, j, None], local[None])
     return pts, pts[..., 2] - radius[None] - smap.floor_z
+
+
+def _stance(clip: Clip, smap: SourceMap, contact_height: float, contact_speed: float) -> dict:
+    """per foot ("l", "r"): ``h`` (T, n) heights of its contact spheres above the floor, ``step``
+    (T, 2) the horizontal move since frame f - 1 of the sphere lowest at f (0 at f = 0), and
+    ``held`` (T,) the frames where the foot stands: in contact there and the frame before, and
+    that move slower than ``contact_speed`` (the skate's frames, see the module docstring)"""
+    frames = clip.world_rotations(), clip.world_positions()
+    out = {}
+    for s in "lr":
+        pts, h = _foot_points(clip, smap, s, frames)
+        lowest = np.argmin(h, axis=1)
+        step = np.zeros((len(h), 2))
+        if len(h) > 1:
+            k = np.arange(1, len(h))
+            step[1:] = pts[k, lowest[1:], :2] - pts[k - 1, lowest[1:], :2]
+        on = h.min(axis=1) < contact_height
+        held = np.zeros(len(h), dtype=bool)
+        held[1:] = on[1:] & on[:-1] & (np.linalg.norm(step[1:], axis=-1) * clip.fps < contact_speed)
+        out[s] = {"h": h, "step": step, "held": held, "on": on}
+    return out
 
 
 def lock_offsets(clip: Clip, smap: SourceMap, contact_height: float = CONTACT_HEIGHT_M,
@@ -341,17 +363,11 @@ def lock_offsets(clip: Clip, smap: SourceMap, contact_height: float = CONTACT_HE
     to ``max_m``: a foot that really slides keeps the simulation's slide beyond that."""
     out = {}
     decay = math.exp(-1.0 / max(release_s * clip.fps, 1e-9))
-    for s in "lr":
-        pts, h = _foot_points(clip, smap, s)
-        T = len(h)
-        low = h.min(axis=1)
-        lowest = np.argmin(h, axis=1)
-        c = np.zeros((T, 3))
-        for f in range(1, T):
-            step = pts[f, lowest[f], :2] - pts[f - 1, lowest[f], :2]
-            if low[f] < contact_height and low[f - 1] < contact_height and \
-                    np.linalg.norm(step) * clip.fps < contact_speed:
-                c[f, :2] = c[f - 1, :2] - step
+    for s, st in _stance(clip, smap, contact_height, contact_speed).items():
+        c = np.zeros((len(st["h"]), 3))
+        for f in range(1, len(c)):  # sequential: each frame's offset builds on the last
+            if st["held"][f]:
+                c[f, :2] = c[f - 1, :2] - st["step"][f]
                 n = np.linalg.norm(c[f, :2])
                 if n > max_m:
                     c[f, :2] *= max_m / n
@@ -368,26 +384,14 @@ def foot_contact(clip: Clip, smap: SourceMap, contact_height: float = CONTACT_HE
                  contact_speed: float = CONTACT_SPEED_M_S) -> dict:
     """foot skate and ground penetration of ``clip`` (on the skeleton ``smap`` was made for),
     as the module docstring defines them"""
-    W, P = clip.world_rotations(), clip.world_positions()
     skate, depth_mean, contact_frames = [], [], 0
     deepest = 0.0
-    for s in "lr":
-        j, local, radius = smap.feet[s]
-        pts = P[:, j, None] + quat_rotate(W[:, j, None], local[None])  # (T, n, 3)
-        h = pts[..., 2] - radius[None] - smap.floor_z
-        low = h.min(axis=1)
+    for st in _stance(clip, smap, contact_height, contact_speed).values():
+        low = st["h"].min(axis=1)
         deepest = max(deepest, float(max(0.0, -low.min())))
         depth_mean.append(np.maximum(0.0, -low))
-        lowest = np.argmin(h, axis=1)
-        step = np.zeros(len(h))  # horizontal displacement of the sphere lowest at f since f - 1
-        if len(h) > 1:
-            k = np.arange(1, len(h))
-            step[1:] = np.linalg.norm(pts[k, lowest[1:], :2] - pts[k - 1, lowest[1:], :2], axis=-1)
-        on = low < contact_height
-        both = np.zeros(len(h), dtype=bool)
-        both[1:] = on[1:] & on[:-1] & (step[1:] * clip.fps < contact_speed)
-        contact_frames += int(on.sum())
-        skate.extend(step[both].tolist())
+        contact_frames += int(st["on"].sum())
+        skate.extend(np.linalg.norm(st["step"][st["held"]], axis=-1).tolist())
     sk = np.array(skate) if skate else np.zeros(0)
     return {"foot_skate_m": {"mean": float(sk.mean()) if len(sk) else 0.0, "max": float(sk.max()) if len(sk) else 0.0,
                              "mean_m_s": float(sk.mean() * clip.fps) if len(sk) else 0.0, "foot_frames": int(len(sk))},

@@ -191,6 +191,10 @@ class CommandedReference:
         quat = quat_mul(qz, pose["quat"])
         return torch.cat([x[:, None], y[:, None], pose["height"][:, None], quat, pose["hinges"]], -1)
 
+    def ended(self, k: torch.Tensor, hold_steps: int) -> torch.Tensor:
+        """(W,) False: commands go on for ever (episodes end by time)"""
+        return torch.zeros(torch.as_tensor(k).shape, dtype=torch.bool)
+
     def at(self, k: torch.Tensor) -> dict:
         """the reference at physics steps ``k`` (W,) (see the module docstring)"""
         k = torch.as_tensor(k, dtype=torch.long).expand(self.W)

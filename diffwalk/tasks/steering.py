@@ -41,7 +41,8 @@ COMMAND_FEATURES = 6
 class SteeringEnv(ImitationEnv):
     def __init__(self, art, tables, problem, *, worlds: int = 1, seed: int = 0, randomize=None,
                  sim_threads: int | None = None, auto_commands: bool = True):
-        env_cfg = problem.env.for_character(art)
+        # no clip: no contacts of one to allow (the problem refuses the key; its default is on)
+        env_cfg = dataclasses.replace(problem.env.for_character(art), contacts_from_clip=False)
         dtype = torch.float64 if env_cfg.dtype == "float64" else torch.float32
         st = problem.style
         self.problem = problem
