@@ -58,3 +58,21 @@ def test_bench_reference_bad_input_exit_2(tmp_path):
     assert r.returncode == 2
     assert "none.npz: no such file" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_bench_batch_bad_input_exit_2(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "bench" / "bench_batch.py"
+    r = subprocess.run([sys.executable, str(script), str(tmp_path / "none.bvh"), "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "none.bvh" in r.stderr
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "kept.txt").write_text("mine")
+    r = subprocess.run([sys.executable, str(script), "mocap/walk.bvh", "--out", str(tmp_path / "full")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "not empty" in r.stderr
+    assert (tmp_path / "full" / "kept.txt").read_text() == "mine"

@@ -193,6 +193,29 @@ def test_evaluate_cli_on_a_tiny_run(tmp_path, capsys):
     assert main(["evaluate", str(tmp_path / "nothing")]) == 2
     assert "no such run directory" in capsys.readouterr().err
     assert main(["evaluate", str(out), "--set", "robustness.pushh=3"]) == 2
+    # another ground than the run's: an EXR heightmap written by numpy + OpenEXR (no diffwalk)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("write_heightmap_exr", "examples/write_heightmap_exr.py")
+    writer = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(writer)
+    exr = tmp_path / "hills.exr"
+    writer.write(str(exr), writer.heights(seed=1))
+    before = (out / "evaluation.json").read_text()
+    capsys.readouterr()
+    ground = f"{{exr: {exr}, pixel_size_m: 0.05, origin_m: [-5, -5]}}"
+    assert main(["evaluate", str(out), "--terrain", ground, "--format", "json", "--no-robustness"] + quick) == 0
+    on = json.loads(capsys.readouterr().out)
+    assert on["robustness"] is None and on["test"]["worlds"] == 4
+    assert on["terrain"]["exr"] == str(exr) and on["terrain"]["pixel_size_m"] == 0.05
+    assert (out / "terrain-hills" / "evaluation.json").is_file()
+    assert (out / "evaluation.json").read_text() == before  # the run's own evaluation is kept
+    assert on["test"]["pose_error_m"]["mean"] != ev["test"]["pose_error_m"]["mean"]  # the ground differs
+    assert "On the terrain" in (out / "terrain-hills" / "evaluation.md").read_text()
+    for bad in (str(tmp_path / "missing.exr"), "{hills_degg: 3}", str(out / "config.json")):
+        assert main(["evaluate", str(out), "--terrain", bad]) == 2, bad
+        assert capsys.readouterr().err.count("\n") == 1
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith("terrain-")) == ["terrain-hills"]
 
 
 def test_validation_selects_and_test_reports(tmp_path):

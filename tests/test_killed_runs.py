@@ -291,7 +291,10 @@ def _assert_campaign(r):
 @pytest.mark.parametrize("name", ["imitate-tiny", "trajopt-standing"])
 def test_one_killed_run_resumes_to_the_uninterrupted_result(tmp_path, name):
     """one SIGKILL in the middle of a small run (the campaign's checks, one trial)"""
-    r = kr.campaign(kr.CASES[name](tmp_path), tmp_path / "c", trials=1, log=print, fractions=[0.5])
+    for i, f in enumerate((0.5, 0.25, 0.1)):  # a loaded machine can make the run end before the kill
+        r = kr.campaign(kr.CASES[name](tmp_path / f"case{i}"), tmp_path / f"c{i}", trials=1, log=print, fractions=[f])
+        if r["killed"]:
+            break
     _assert_campaign(r)
     assert r["killed"] == 1, "the kill came after the run's end: nothing was tested"
     assert r["records"][0]["resume_rc"] == r["uninterrupted"]["rc"]

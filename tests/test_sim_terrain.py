@@ -120,6 +120,28 @@ def _check_warp_and_torch(t, rng):
     np.testing.assert_allclose(y.grad.numpy(), hy, atol=1e-9)
 
 
+def test_terrain_set_heights_per_point_on_terrains_of_different_grids():
+    import torch
+
+    rng = np.random.default_rng(4)
+    ts = [Terrain(rng.normal(size=(20 + 3 * k, 30 + 5 * k)) * 0.05, 0.1 + 0.01 * k, 0.12, -1.0 + 0.1 * k, -0.5 * k)
+          for k in range(5)]
+    s = TerrainSet(ts)
+    x = torch.tensor(rng.uniform(-3, 6, (60, 3)), requires_grad=True)
+    y = torch.tensor(rng.uniform(-3, 4, (60, 3)), requires_grad=True)
+    idx = torch.tensor(rng.integers(-1, 7, (60, 3)))  # out of range: clamped, as the kernels do
+    h = s.torch_height(idx, x, y)
+    h.sum().backward()
+    k = idx.clamp(0, 4).numpy()
+    xs, ys = x.detach().numpy(), y.detach().numpy()
+    for t in range(5):
+        m = k == t
+        want, gx, gy = ts[t].height_and_gradient(xs[m], ys[m])
+        np.testing.assert_allclose(h.detach().numpy()[m], want, atol=1e-12)
+        np.testing.assert_allclose(x.grad.numpy()[m], gx, atol=1e-9)
+        np.testing.assert_allclose(y.grad.numpy()[m], gy, atol=1e-9)
+
+
 def _ball_on_slope(deg: float, seconds: float = 1.0):
     ball = compile_parts("ball", [PartSpec("ball", None, 1.0, (0.0, 0.0, 0.2), (GeomSpec("sphere", radius=0.1),))])
     t = Terrain.generate(slope_deg=deg, size_m=(8.0, 4.0), origin_m=(-6.0, -2.0), pixel_m=0.1)
@@ -337,6 +359,59 @@ def test_imitation_env_on_terrain(walk):
     assert torch.isfinite(a.grad).all() and float(a.grad.norm()) > 0
     env.close()
     tr.close()
+
+
+def test_terrain_scan_observes_the_ground_ahead(walk):
+    import torch
+
+    from diffwalk.envs.imitation import ImitationEnv
+    from diffwalk.learn.config import EnvConfig
+    from diffwalk.learn.observations import SCAN_POINTS, observation_groups, observation_size
+    from diffwalk.rewards.quat import heading_frame
+    from diffwalk.sim.terrain_config import TerrainConfig
+
+    art, pb = walk
+    tc = TerrainConfig(steps_m=0.05, rough_m=0.02, variants=2, size_m=(12.0, 4.0), flat_start_m=-2.0)
+    env = ImitationEnv(art, pb, EnvConfig(terrain=tc), worlds=4, seed=0)
+    blind = ImitationEnv(art, pb, EnvConfig(terrain=tc, terrain_scan=False), worlds=4, seed=0)
+    flat = ImitationEnv(art, pb, EnvConfig(), worlds=4, seed=0)
+    n = len(SCAN_POINTS) + art.body_count
+    assert env.observation_size == observation_size(art) + n == sum(s for _, s in observation_groups(art, True))
+    assert blind.observation_size == flat.observation_size == observation_size(art)
+    obs = env.observe()
+    assert torch.allclose(obs[:, :-n], blind.observe(), atol=1e-6)  # the scan only adds a group at the end
+    scan = obs[:, -n:].double()
+    # the scan against the terrain's own (numpy) heights at the points of the heading frame
+    k = env.kinematics()
+    root = k["body_pos"][:, 0].double()
+    c, s = heading_frame(k["body_quat"][:, 0], (1.0, 0.0, 0.0))
+    for w in range(4):
+        t = env.terrain.terrains[int(env.terrain_index[w])]
+        px = np.array([p[0] for p in SCAN_POINTS])
+        py = np.array([p[1] for p in SCAN_POINTS])
+        x = float(root[w, 0]) + float(c[w]) * px - float(s[w]) * py
+        y = float(root[w, 1]) + float(s[w]) * px + float(c[w]) * py
+        bx, by = k["body_pos"][w, :, 0].double().numpy(), k["body_pos"][w, :, 1].double().numpy()
+        under = np.mean(t.height(float(root[w, 0]) + np.array([0, .25, -.25, 0, 0]),
+                                 float(root[w, 1]) + np.array([0, 0, 0, .25, -.25])))
+        want = np.concatenate([t.height(x, y), t.height(bx, by)]) - under
+        assert np.allclose(scan[w].numpy(), want, atol=1e-5), (scan[w], want)
+    assert float(scan.abs().max()) > 0.01  # steps and noise are seen
+    # differentiable in the state: the scan moves with the root over the rough ground
+    q = env.q.clone().requires_grad_(True)
+    kk = env.observer.kinematics(q, env.qd)
+    cc, ss = heading_frame(kk["body_quat"][:, 0], (1.0, 0.0, 0.0))
+    g, = torch.autograd.grad(env.observer.terrain_scan(kk, cc, ss).sum(), q)
+    assert torch.isfinite(g).all() and float(g[:, :2].abs().max()) > 0
+    for e in (env, blind, flat):
+        e.close()
+    # a run directory written before the scan existed trained blind, and is loaded so
+    from diffwalk.learn.config import ImitateConfig
+
+    old = ImitateConfig().to_dict()
+    del old["env"]["terrain_scan"]
+    assert ImitateConfig.from_run(old).env.terrain_scan is False
+    assert ImitateConfig.from_run(ImitateConfig().to_dict()).env.terrain_scan is True
 
 
 def test_glb_contains_the_terrain_mesh(tmp_path, walk):

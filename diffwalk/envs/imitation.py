@@ -101,7 +101,8 @@ class ImitationEnv:
                                threads=cfg.sim_threads if sim_threads is None else sim_threads)
         self.observer = Observer(art, self.dtype, cfg.contact_height_m,
                                  None if cfg.contact_allowed is None else tuple(cfg.contact_allowed),
-                                 cfg.root_offset_clip_m if cfg.track_root_xy else 0.0, terrain=self.terrain)
+                                 cfg.root_offset_clip_m if cfg.track_root_xy else 0.0, terrain=self.terrain,
+                                 scan=cfg.terrain_scan)
         self.clip_contacts: list[str] = []
         """parts allowed on the ground because the clip puts them there (``contacts_from_clip``)"""
         if cfg.contacts_from_clip and cfg.terminate_on_contact:

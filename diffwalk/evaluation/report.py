@@ -22,6 +22,9 @@ def markdown(ev: dict) -> str:
     test, rob = ev.get("test"), ev.get("robustness") or {}
     lines = [f"# Evaluation: {ev.get('character')} ({ev.get('strength')} strength) imitating {ev.get('clip')}",
              "", f"Run `{ev.get('run')}`, method {ev.get('method')}.", ""]
+    if ev.get("terrain"):
+        t = {k: v for k, v in ev["terrain"].items() if v not in (None, 0, 0.0)}
+        lines += [f"On the terrain `{t}` (`diffwalk evaluate --terrain`), not the run's own ground.", ""]
     if test:
         lines += [f"## Test: {test['worlds']} phase starts x {test['seconds']:g} s (deterministic, no noise)", "",
                   "| metric | mean | worst |", "|---|---|---|"]

@@ -105,6 +105,10 @@ class EnvConfig(ConfigBase):
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     """the ground (``diffwalk.sim.terrain_config``): the plane z = 0 by default, or a generated or
     EXR heightfield; the worlds start on it, and heights (root, contacts, falls) count from it"""
+    terrain_scan: bool = True
+    """on a terrain, the policy observes the ground around it (``diffwalk.learn.observations``:
+    heights at 15 points ahead of and beside the root and under each body part, relative to the
+    ground under the root); False: it walks blind, feeling the ground only by its contacts"""
 
     def __post_init__(self):
         n = type(self).__name__
@@ -487,6 +491,15 @@ class ImitateConfig(ConfigBase):
             return x
 
         return conv(dataclasses.asdict(self))
+
+    @classmethod
+    def from_run(cls, data: Mapping[str, Any], where: str = "config.json") -> "ImitateConfig":
+        """A run directory's ``config.json``: as ``from_dict``, but a run written before
+        ``env.terrain_scan`` existed trained blind on its terrain, and keeps doing so"""
+        env = data.get("env") if isinstance(data, Mapping) else None
+        if isinstance(env, Mapping) and "terrain_scan" not in env:
+            data = {**data, "env": {**env, "terrain_scan": False}}
+        return cls.from_dict(data, where=where)
 
     def override(self, changes: Mapping[str, Any]) -> "ImitateConfig":
         """A copy with dotted-key changes (``{"gradient.lr": 3e-4}``), checked like from_dict."""

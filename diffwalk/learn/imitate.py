@@ -276,7 +276,7 @@ def _resume_config(args) -> tuple[ImitateConfig, Path]:
     import json
 
     try:
-        cfg = ImitateConfig.from_dict(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
+        cfg = ImitateConfig.from_run(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
     except ConfigError as e:
         raise UsageError(str(e)) from None
     over = {}

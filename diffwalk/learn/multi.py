@@ -58,7 +58,7 @@ def run_multi(args) -> int:
         info = json.loads((out / "multi.json").read_text())
         clips, tracks = list(info["clips"]), list(info.get("tracks", []))
         try:
-            cfg = ImitateConfig.from_dict(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
+            cfg = ImitateConfig.from_run(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
         except ConfigError as e:
             raise UsageError(str(e)) from None
         ckpt = _load_checkpoint(out / "checkpoint.pt") if (out / "checkpoint.pt").is_file() else None

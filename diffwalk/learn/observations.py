@@ -34,7 +34,11 @@ when imitating and are replaced by the reference terms.
 
 On a terrain (``Observer(..., terrain=)``) heights count from the ground: the root heights
 (this character's and the reference's) above the mean ground height within 25 cm of the root
-(``ground_under``), a part's contact against the ground under its contact points.
+(``ground_under``), a part's contact against the ground under its contact points. With
+``scan=True`` the observation ends with the ground's shape around the character (``terrain_scan``,
+15 + nb values): the ground height at the points ``SCAN_POINTS`` of the heading frame (from 0.3 m
+behind to 0.9 m ahead of the root, 0.15 m to either side) and under each body part, each minus
+the ground under the root -- so that a policy sees a step before its foot meets it.
 """
 
 from __future__ import annotations
@@ -53,12 +57,22 @@ def observation_size(art: Articulation) -> int:
     return 13 + 10 * nb + 5 * nj + 2 + 3 * (nb - 1) + 10 + nh + 2
 
 
-def observation_groups(art: Articulation) -> list[tuple[str, int]]:
-    """(name, size) of the observation's groups, in order"""
+def observation_groups(art: Articulation, scan: bool = False) -> list[tuple[str, int]]:
+    """(name, size) of the observation's groups, in order (``scan``: with the terrain scan)"""
     nb, nj, nh = art.body_count, art.joint_count, art.hinge_count
     return [("root", 13), ("contact", nb), ("body_vel", 3 * nb), ("body_angvel", 3 * nb), ("body_pos", 3 * nb),
             ("joint_rot", 4 * nj), ("strength", nj), ("phase", 2), ("ref_body_pos", 3 * (nb - 1)),
-            ("ref_root", 10), ("ref_hinges", nh), ("ref_root_offset", 2)]
+            ("ref_root", 10), ("ref_hinges", nh), ("ref_root_offset", 2)] + (
+        [("terrain_scan", scan_size(art))] if scan else [])
+
+
+SCAN_POINTS = tuple((x, y) for x in (-0.3, 0.0, 0.3, 0.6, 0.9) for y in (-0.15, 0.0, 0.15))
+"""(x, y) [m] in the heading frame where the terrain scan samples the ground"""
+
+
+def scan_size(art: Articulation) -> int:
+    """the terrain scan's size: the points ahead and beside, and one per body part"""
+    return len(SCAN_POINTS) + art.body_count
 
 
 FORWARD = (1.0, 0.0, 0.0)
@@ -70,12 +84,13 @@ class Observer:
 
     def __init__(self, art: Articulation, dtype=torch.float32, contact_height_m: float = 0.01,
                  contact_allowed: tuple[str, ...] | None = None, root_offset_clip_m: float = 0.5,
-                 terrain=None):
+                 terrain=None, scan: bool = True):
         """``contact_allowed``: name fragments of the parts that may touch the ground (None: the
         character's fall-contact flags, else feet, shins and toes); ``root_offset_clip_m`` 0:
         the offset to the reference's root is observed as zero; ``terrain``: a
         ``diffwalk.sim.terrain.TerrainSet`` (None: the plane z = 0), each world on the one
-        ``terrain_index`` names"""
+        ``terrain_index`` names; ``scan``: on a terrain, observe the ground around the character
+        (the ``terrain_scan`` group)"""
         self.art = art
         self.dtype = dtype
         self.kin = WarpKinematics(art, dtype=dtype)
@@ -92,8 +107,11 @@ class Observer:
             self.allowed = torch.tensor([any(f in n for f in contact_allowed) for n in art.body_names])
         self.mass = torch.tensor(np.asarray(art.body_mass), dtype=dtype)
         self.root_offset_clip_m = root_offset_clip_m
-        self.size = observation_size(art)
         self.terrain = terrain
+        self.scan = bool(scan) and terrain is not None
+        """the observation ends with the terrain scan"""
+        self.size = observation_size(art) + (scan_size(art) if self.scan else 0)
+        self.scan_points = torch.tensor(SCAN_POINTS, dtype=dtype)
         self.terrain_index: torch.Tensor | None = None
         """(W,) long: each world's terrain (set by the environment)"""
 
@@ -165,6 +183,17 @@ class Observer:
         c = self.contacts(k, index) > 0
         return (c & ~self.allowed[None]).any(1)
 
+    def terrain_scan(self, k: dict[str, torch.Tensor], c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """(W, 15 + nb) the ground at the scan points (heading frame of cos/sin ``c, s``) and under
+        each body part, relative to the ground under the root [m]"""
+        root = k["body_pos"][:, 0]
+        px, py = self.scan_points[:, 0].to(root.dtype), self.scan_points[:, 1].to(root.dtype)
+        x = root[:, 0:1] + c[:, None] * px[None] - s[:, None] * py[None]
+        y = root[:, 1:2] + s[:, None] * px[None] + c[:, None] * py[None]
+        bx, by = k["body_pos"][..., 0], k["body_pos"][..., 1]
+        g = self.ground(torch.cat([x, bx], 1), torch.cat([y, by], 1))
+        return g - self.ground_under(root[:, :2])[:, None]
+
     # ------------------------------------------------------------------------------------
     def __call__(self, q: torch.Tensor, qd: torch.Tensor, strength: torch.Tensor, k: dict[str, torch.Tensor],
                  ref: dict[str, torch.Tensor], phase: torch.Tensor) -> torch.Tensor:
@@ -215,6 +244,8 @@ class Observer:
             parts.append(off * torch.clamp(lim / (n + 1e-9), max=1.0))
         else:  # the root path is not tracked
             parts.append(torch.zeros_like(off))
+        if self.scan:
+            parts.append(self.terrain_scan(k, c, s))
         obs = torch.cat(parts, -1)
         assert obs.shape[1] == self.size, (obs.shape, self.size)
         return obs

@@ -380,11 +380,29 @@ class TerrainSet:
         index = torch.as_tensor(index).expand_as(x).clamp(0, len(self.terrains) - 1)  # as the kernels do
         if len(self.terrains) == 1:
             return _torch_height(self.terrains[0], self._grid(0, x.dtype), x, y)
-        out = torch.zeros_like(x)
-        for t in torch.unique(index).tolist():
-            m = index == t
-            out = out.index_put((m,), _torch_height(self.terrains[int(t)], self._grid(int(t), x.dtype), x[m], y[m]))
-        return out
+        # every terrain at once: each point reads its terrain's geometry and its 4 x 4 patch of
+        # the flattened padded grids (one gather, whatever the number of terrains)
+        H, geo, n, start = self._flat(x.dtype)
+        g, nn, st = geo[index], n[index], start[index]
+        i, wx = _torch_axis((x - g[..., 0]) * g[..., 2], nn[..., 0])
+        j, wy = _torch_axis((y - g[..., 1]) * g[..., 3], nn[..., 1])
+        ar = torch.arange(4)
+        rows = (j[..., None] + ar)[..., :, None]
+        cols = (i[..., None] + ar)[..., None, :]
+        patch = H[st[..., None, None] + rows * (nn[..., 0, None, None] + 2) + cols]
+        return torch.einsum("...b,...a,...ba->...", wy, wx, patch)
+
+    def _flat(self, dtype):
+        """(every padded grid flattened, (T, 4) x0, y0, 1/dx, 1/dy, (T, 2) nx, ny, (T,) starts)
+        as torch tensors (made once per dtype)"""
+        import torch
+
+        key = ("flat", dtype)
+        if key not in self._torch:
+            self._torch[key] = (torch.tensor(self.heights, dtype=dtype), torch.tensor(self.geo, dtype=dtype),
+                                torch.tensor(np.stack([self.nx, self.ny], 1), dtype=torch.long),
+                                torch.tensor(self.start, dtype=torch.long))
+        return self._torch[key]
 
     def _grid(self, t: int, dtype):
         """terrain t's padded grid as a torch tensor of ``dtype`` (made once)"""
@@ -394,6 +412,19 @@ class TerrainSet:
         if key not in self._torch:
             self._torch[key] = torch.tensor(np.array(self.terrains[t].padded), dtype=dtype)
         return self._torch[key]
+
+
+def _torch_axis(u, n):
+    """Catmull-Rom cells and weights along one axis at grid coordinates u, per point n samples"""
+    import torch
+
+    top = (n - 1).to(u.dtype)
+    uc = torch.minimum(u.clamp(min=0.0), top)
+    i = torch.minimum(uc.detach().floor().long(), n - 2).clamp(min=0)
+    tt = uc - i.to(u.dtype)
+    t2, t3 = tt * tt, tt * tt * tt
+    w = torch.stack([(-tt + 2 * t2 - t3), (2 - 5 * t2 + 3 * t3), (tt + 4 * t2 - 3 * t3), (-t2 + t3)], -1) * 0.5
+    return i, w
 
 
 def _torch_height(t: Terrain, P, x, y):
