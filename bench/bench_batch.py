@@ -99,9 +99,10 @@ def main(argv=None) -> int:
     (out / "logs").mkdir(parents=True, exist_ok=True)
     say = (lambda s: print(s, file=sys.stderr, flush=True))
     load_before = os.getloadavg()
-    names = [Path(c).stem for c in clips]
-    if len(set(names)) != len(names):
-        names = [f"{Path(c).parent.name}_{Path(c).stem}" for c in clips]
+    sys.path.insert(0, str(ROOT))
+    from diffwalk.learn.batch import clip_names
+
+    names = clip_names(clips)  # the batch's own run directory names, DIR/<name>
     single = {}
     for c, n in zip(clips, names):
         wall, rc = timed(diffwalk() + ["imitate", c, "--out", str(out / "single" / n)] + options,
@@ -117,17 +118,13 @@ def main(argv=None) -> int:
         wall, rc = timed(diffwalk() + ["imitate"] + clips + ["--out", str(d), "--workers", str(a.workers)]
                          + more + options, out / "logs" / f"{name}.log")
         s = json.loads((d / "summary.json").read_text()) if (d / "summary.json").is_file() else {}
-        by_run = {Path(r.get("run") or "").name: r for r in s.get("rows", [])}
         per_clip = {}
         for n in single:
-            got = None
-            for sub in d.iterdir() if d.is_dir() else []:
-                if sub.is_dir() and (sub.name == n or sub.name.endswith(n)) and (sub / "metrics.json").is_file():
-                    got = numbers(sub)
+            got = numbers(d / n)
             per_clip[n] = {"numbers": got, "equal_to_single": got is not None and got == single[n]["numbers"]}
         r = {"wall_seconds": wall, "rc": rc, "ratio": wall / (total / a.workers) if total > 0 else None,
              "summary_wall_over_ideal": s.get("wall_over_ideal"), "per_clip": per_clip,
-             "all_equal_to_single": all(v["equal_to_single"] for v in per_clip.values()), "rows": len(by_run)}
+             "all_equal_to_single": all(v["equal_to_single"] for v in per_clip.values())}
         say(f"{name}: {wall:.1f} s, ratio {r['ratio']:.3f}, all clips equal to single: {r['all_equal_to_single']}")
         return r
 

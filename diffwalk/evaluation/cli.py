@@ -66,7 +66,7 @@ def parse_terrain(spec: str):
         path = Path(spec)
         if not path.is_file():
             raise UsageError(f"--terrain {spec}: no such file (expected an EXR heightmap, a YAML mapping or flat)")
-        data, name = {"exr": str(path.absolute())}, path.stem
+        data, name = {"exr": spec}, path.stem
     else:
         try:
             data = yaml.safe_load(spec)
@@ -74,11 +74,9 @@ def parse_terrain(spec: str):
             raise UsageError(f"--terrain {spec!r}: not a YAML mapping: {error_line(e)}") from None
         if not isinstance(data, dict):
             raise UsageError(f"--terrain {spec!r}: expected a mapping of env.terrain keys")
-        if isinstance(data.get("exr"), str):
-            data = {**data, "exr": str(Path(data["exr"]).absolute())}
         name = Path(data["exr"]).stem if isinstance(data.get("exr"), str) else "generated"
     try:
-        tc = TerrainConfig.from_dict(data, where="--terrain")
+        tc = TerrainConfig.from_dict(data, where="--terrain").resolve(Path.cwd())
         tc.build()  # a bad EXR file stops here, before anything is written
     except ConfigError as e:
         raise UsageError(f"--terrain: {e}") from None

@@ -183,16 +183,19 @@ class Observer:
         c = self.contacts(k, index) > 0
         return (c & ~self.allowed[None]).any(1)
 
-    def terrain_scan(self, k: dict[str, torch.Tensor], c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    def terrain_scan(self, k: dict[str, torch.Tensor], c: torch.Tensor, s: torch.Tensor,
+                     under: torch.Tensor | None = None) -> torch.Tensor:
         """(W, 15 + nb) the ground at the scan points (heading frame of cos/sin ``c, s``) and under
-        each body part, relative to the ground under the root [m]"""
+        each body part, relative to the ground under the root [m] (``under``: that, if known)"""
         root = k["body_pos"][:, 0]
+        if under is None:
+            under = self.ground_under(root[:, :2])
         px, py = self.scan_points[:, 0].to(root.dtype), self.scan_points[:, 1].to(root.dtype)
         x = root[:, 0:1] + c[:, None] * px[None] - s[:, None] * py[None]
         y = root[:, 1:2] + s[:, None] * px[None] + c[:, None] * py[None]
         bx, by = k["body_pos"][..., 0], k["body_pos"][..., 1]
         g = self.ground(torch.cat([x, bx], 1), torch.cat([y, by], 1))
-        return g - self.ground_under(root[:, :2])[:, None]
+        return g - under[:, None]
 
     # ------------------------------------------------------------------------------------
     def __call__(self, q: torch.Tensor, qd: torch.Tensor, strength: torch.Tensor, k: dict[str, torch.Tensor],
@@ -215,8 +218,10 @@ class Observer:
         root_vel = h(qd[:, 0:3])
         root_angvel = h(k["body_angvel"][:, 0])
         root_h = root_pos[:, 2:3]
+        under = None
         if self.terrain is not None:
-            root_h = root_h - self.ground_under(root_pos[:, :2])[:, None]
+            under = self.ground_under(root_pos[:, :2])
+            root_h = root_h - under[:, None]
         parts = [root_h, orient6(root_q), root_vel, root_angvel]
         parts.append(self.contacts(k))
         parts.append(h(k["com_vel"]).reshape(W, -1))
@@ -245,7 +250,7 @@ class Observer:
         else:  # the root path is not tracked
             parts.append(torch.zeros_like(off))
         if self.scan:
-            parts.append(self.terrain_scan(k, c, s))
+            parts.append(self.terrain_scan(k, c, s, under))
         obs = torch.cat(parts, -1)
         assert obs.shape[1] == self.size, (obs.shape, self.size)
         return obs

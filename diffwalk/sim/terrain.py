@@ -432,17 +432,8 @@ def _torch_height(t: Terrain, P, x, y):
     (differentiable in x, y)"""
     import torch
 
-
-    def axis(u, n):
-        uc = u.clamp(0.0, n - 1.0)
-        i = uc.detach().floor().clamp(0, n - 2).long()
-        tt = uc - i.to(u.dtype)
-        t2, t3 = tt * tt, tt * tt * tt
-        w = torch.stack([(-tt + 2 * t2 - t3), (2 - 5 * t2 + 3 * t3), (tt + 4 * t2 - 3 * t3), (-t2 + t3)], -1) * 0.5
-        return i, w
-
-    i, wx = axis((x - t.x0) / t.dx, t.nx)
-    j, wy = axis((y - t.y0) / t.dy, t.ny)
+    i, wx = _torch_axis((x - t.x0) / t.dx, torch.tensor(t.nx))
+    j, wy = _torch_axis((y - t.y0) / t.dy, torch.tensor(t.ny))
     ar = torch.arange(4)
     rows = (j[..., None] + ar)[..., :, None]
     cols = (i[..., None] + ar)[..., None, :]

@@ -25,13 +25,11 @@ A steering problem's run directory (a new one; an existing --out is refused unle
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from ..errors import UsageError
@@ -156,7 +154,7 @@ def load_problem_of_run(run: Path):
 def run(args) -> int:
     import warp as wp
 
-    from ..character import load_character
+    from ..learn.imitate import for_character
     from .learners import run_gradient, run_ppo
     from .library import build_library
 
@@ -195,12 +193,8 @@ def run(args) -> int:
         if not hasattr(prob, "commands"):
             return _run_imitation(prob, args)
         out = None
-    art = load_character(prob.character).with_strength(prob.strength)
-    env_cfg = prob.env.for_character(art)
-    prob = dataclasses.replace(prob, env=env_cfg, gradient=prob.gradient.for_env(env_cfg))
-    torch.set_num_threads(prob.threads)
-    torch.manual_seed(prob.seed)
-    np.random.seed(prob.seed % (2 ** 32))
+    prob, art = for_character(prob)
+    env_cfg = prob.env
     progress = not args.no_progress
     tables, gait_info = build_library(prob, art, env_cfg.physics_hz,
                                       dtype=torch.float64 if env_cfg.dtype == "float64" else torch.float32,
