@@ -202,3 +202,33 @@ def test_a_clip_beyond_a_joint_limit_starts_inside_it(h3d):
         assert bool(torch.isfinite(env.qd).all()) and float(env.qd.abs().max()) < 1e3
         assert bool(torch.isfinite(r.loss).all())
     env.close()
+
+
+def test_a_cycle_that_does_not_repeat_is_played_whole(walker):
+    """CMU 131_01 (a moonwalk and a side lunge): its best cycle closes at 0.018 m but holds
+    only about one period, so auto plays the whole clip; a start-walk-stop walk holds several
+    periods of its stride and is cut to it; the key is checked and changes the choice"""
+    from diffwalk.learn.playback import cycle_repeats, cycle_seam_m, find_cycle
+
+    mj, _ = load_reference("mocap/cmu_maxfriendly_bvh11/131_01.bvh", walker)
+    cyc = find_cycle(mj)
+    assert cycle_seam_m(mj, cyc) <= 0.05  # it closes ...
+    assert cycle_repeats(mj, cyc, 0.05) < 1.25  # ... once
+    mode, _, why = choose_episode(mj)
+    assert mode == "whole" and "does not repeat" in why, why
+    assert choose_episode(mj, cycle_min_repeats=1.0)[0] == "loop"  # the key changes the choice
+    sws, _ = load_reference("mocap/cmu_maxfriendly_bvh11/scaled_131_02.bvh", walker)
+    cyc = find_cycle(sws)
+    assert cycle_repeats(sws, cyc, 0.05) >= 1.5
+    assert choose_episode(sws)[0] == "loop"
+    # a synthetic stride repeated four times holds about four periods
+    walk, _ = load_reference("mocap/walk.bvh", walker)
+    n = walk.frame_count - 1
+    q = np.concatenate([walk.q[:n]] * 4 + [walk.q[n:]])
+    bp = np.concatenate([walk.body_pos[:n]] * 4 + [walk.body_pos[n:]])
+    four = dataclasses.replace(walk, q=q, body_pos=bp, qd=np.zeros((len(q), walk.qd.shape[1])),
+                               contacts=np.zeros((len(q), walk.contacts.shape[1]), bool), phase=None, loop=False)
+    assert 3.99 <= cycle_repeats(four, (0, n), 0.05) <= 4.05  # (3n + 1 frames) / n + 1
+    for bad in (0.5, 0, float("nan")):
+        with pytest.raises(ConfigError, match="cycle_min_repeats"):
+            EnvConfig(cycle_min_repeats=bad)

@@ -78,13 +78,18 @@ class EnvConfig(ConfigBase):
     """how the clip is played: ``loop`` (a cycle looped: the clip itself where it loops, else
     its best cycle), ``whole`` (the clip once from a random start frame, then its last pose held
     for ``hold_seconds``), ``auto`` (a loop where the clip is one or has a cycle that closes
-    within ``cycle_tolerance_m``; the whole clip where it says it does not loop or no cycle
-    closes; ``diffwalk.learn.playback.choose_episode``)"""
+    within ``cycle_tolerance_m`` and repeats; the whole clip where it says it does not loop or
+    no cycle closes and repeats; ``diffwalk.learn.playback.choose_episode``)"""
     hold_seconds: float = 1.0
     """``whole`` episodes end this long after the clip's last frame (the last pose held)"""
     cycle_tolerance_m: float = 0.05
     """``auto``: a clip that does not loop is cut to its best cycle when that cycle's first and
     last poses differ by at most this [m] (mean over the parts, root-relative)"""
+    cycle_min_repeats: float = 1.25
+    """``auto``: that cycle is cut only where the clip repeats it, holding at least this many
+    periods of it (poses within ``cycle_tolerance_m`` of the poses a period later; a walk's
+    stride repeats, a performance whose ends happen to meet does not:
+    ``diffwalk.learn.playback.cycle_repeats``); else the whole clip. At least 1"""
     contacts_from_clip: bool = True
     """besides ``contact_allowed``, the parts that the clip itself puts on the ground (lowest
     point within ``contacts_from_clip_m`` of it in some frame: a cartwheel's hands) may touch
@@ -118,6 +123,9 @@ class EnvConfig(ConfigBase):
             _positive(n, k, getattr(self, k))
         if self.episode not in ("auto", "loop", "whole"):
             raise ConfigError(f"{n}.episode: expected auto, loop or whole, got {self.episode!r}")
+        _positive(n, "cycle_min_repeats", self.cycle_min_repeats)
+        if self.cycle_min_repeats < 1:
+            raise ConfigError(f"{n}.cycle_min_repeats: must be at least 1 (one period), got {self.cycle_min_repeats!r}")
         if self.physics_hz is not None:
             _positive(n, "physics_hz", self.physics_hz)
         for k in ("substeps", "frame_skip"):

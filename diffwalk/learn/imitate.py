@@ -384,7 +384,8 @@ def playback_for(ref, art, cfg: ImitateConfig, *, say: bool = True):
     from .playback import make_playback
 
     e = cfg.env
-    pb = make_playback(ref, art, hz=e.physics_hz, episode=e.episode, cycle_tolerance_m=e.cycle_tolerance_m)
+    pb = make_playback(ref, art, hz=e.physics_hz, episode=e.episode, cycle_tolerance_m=e.cycle_tolerance_m,
+                       cycle_min_repeats=e.cycle_min_repeats)
     if say:
         what = (f"the whole clip ({pb.period:.2f} s, then its last pose held {e.hold_seconds:g} s)" if pb.once
                 else f"a loop of frames {pb.cycle[0]}-{pb.cycle[1]} ({pb.period:.2f} s)")

@@ -289,8 +289,35 @@ def cycle_seam_m(ref: Reference, cycle: tuple[int, int]) -> float:
     return float(np.linalg.norm(p[a] - p[b], axis=-1).mean())
 
 
+def cycle_repeats(ref: Reference, cycle: tuple[int, int], tolerance_m: float) -> float:
+    """How many periods of the cycle the clip holds around it: 1 + R / L, where L is the
+    cycle's length and R the longest run of consecutive frames t, through the cycle's first
+    frame, whose pose is within ``tolerance_m`` of frame t + L's (the mean distance over the
+    parts, root-relative, heading frame: ``cycle_seam_m``'s measure). A walk's stride repeats
+    for as many strides as it walks (1.3-6 on the clips of ``../shared/mocap``); a performance
+    whose first and last poses merely happen to meet closes once (CMU 131_01's 4.8 s "cycle" of
+    a moonwalk and a lunge: 1.06)."""
+    f, _ = _pose_features(ref)
+    nb = (f.shape[1] - 1) // 3
+    p = np.stack([f[:, :nb], f[:, nb:2 * nb], f[:, 2 * nb:3 * nb]], -1)
+    a, b = cycle
+    L = b - a
+    if L < 1 or L >= len(p):
+        return 1.0
+    ok = np.linalg.norm(p[L:] - p[:-L], axis=-1).mean(1) <= tolerance_m
+    if not ok[a]:
+        return 1.0
+    i, j = a, a
+    while i > 0 and ok[i - 1]:
+        i -= 1
+    while j < len(ok) - 1 and ok[j + 1]:
+        j += 1
+    return 1.0 + (j - i + 1) / L
+
+
 def choose_episode(ref: Reference, episode: str = "auto", min_cycle_seconds: float = 0.8,
-                   cycle_tolerance_m: float = 0.05) -> tuple[str, tuple[int, int], str]:
+                   cycle_tolerance_m: float = 0.05, cycle_min_repeats: float = 1.25
+                   ) -> tuple[str, tuple[int, int], str]:
     """How to play a reference: ("loop" | "whole", (first, last) frame, why).
 
     ``loop``: a clip that loops is looped whole; one that does not is cut to its best cycle
@@ -298,8 +325,9 @@ def choose_episode(ref: Reference, episode: str = "auto", min_cycle_seconds: flo
     ``auto``: a loop where the clip is one (declared, or its ends meet: the retargeter's
     ``loop``); the whole clip where the clip declares it is not a loop (DeepMimic's ``Loop:
     none``: a kick, a punch); otherwise the best cycle where that closes within
-    ``cycle_tolerance_m`` (a walk with a start and an end), else the whole clip (a performance
-    that does not repeat)."""
+    ``cycle_tolerance_m`` and the clip repeats it, holding at least ``cycle_min_repeats``
+    periods of it (``cycle_repeats``: a walk with a start and an end), else the whole clip (a
+    performance that does not repeat)."""
     if episode not in EPISODES:
         raise ValueError(f"episode must be one of {', '.join(EPISODES)}, got {episode!r}")
     whole = (0, ref.frame_count - 1)
@@ -313,9 +341,14 @@ def choose_episode(ref: Reference, episode: str = "auto", min_cycle_seconds: flo
     if episode == "loop":
         return "loop", cycle, "env.episode: loop (its best cycle)"
     seam = cycle_seam_m(ref, cycle)
-    if seam <= cycle_tolerance_m:
-        return "loop", cycle, f"its best cycle closes within {seam:.3f} m"
-    return "whole", whole, f"no cycle closes (best {seam:.3f} m > {cycle_tolerance_m:g} m)"
+    if seam > cycle_tolerance_m:
+        return "whole", whole, f"no cycle closes (best {seam:.3f} m > {cycle_tolerance_m:g} m)"
+    repeats = cycle_repeats(ref, cycle, cycle_tolerance_m)
+    period = (cycle[1] - cycle[0]) / ref.fps
+    if repeats < cycle_min_repeats:
+        return "whole", whole, (f"its best cycle ({period:.2f} s) closes within {seam:.3f} m but does not repeat "
+                                f"({repeats:.2f} periods < {cycle_min_repeats:g}): a performance")
+    return "loop", cycle, f"its best cycle closes within {seam:.3f} m and repeats ({repeats:.2f} periods)"
 
 
 def _velocities(q: np.ndarray, dt: float, nv: int, nxt: np.ndarray, prv: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -331,10 +364,10 @@ def _velocities(q: np.ndarray, dt: float, nv: int, nxt: np.ndarray, prv: np.ndar
 
 def make_playback(ref: Reference, art: Articulation, hz: float = 75.0, dtype=torch.float32,
                   min_cycle_seconds: float = 0.8, episode: str = "auto",
-                  cycle_tolerance_m: float = 0.05) -> Playback:
+                  cycle_tolerance_m: float = 0.05, cycle_min_repeats: float = 1.25) -> Playback:
     """A looped cycle (cut from a non-looping reference, its seam blended) or the whole clip
     once, resampled to ``hz`` and tabulated (see the module docstring and ``choose_episode``)."""
-    mode, cycle, why = choose_episode(ref, episode, min_cycle_seconds, cycle_tolerance_m)
+    mode, cycle, why = choose_episode(ref, episode, min_cycle_seconds, cycle_tolerance_m, cycle_min_repeats)
     if mode == "whole":
         return _whole_playback(ref, art, hz, dtype, why)
     if cycle != (0, ref.frame_count - 1) or not ref.loop:

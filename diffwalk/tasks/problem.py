@@ -198,7 +198,7 @@ class SteerEvalConfig(ConfigBase):
         _range(n, "segment_seconds", self.segment_seconds, lo=0.5)
 
 
-IMITATION_ONLY_ENV_KEYS = ("episode", "hold_seconds", "cycle_tolerance_m", "contacts_from_clip", "contacts_from_clip_m")
+IMITATION_ONLY_ENV_KEYS = ("episode", "hold_seconds", "cycle_tolerance_m", "cycle_min_repeats", "contacts_from_clip", "contacts_from_clip_m")
 """``env`` keys of how a clip is played, which a steering problem refuses (it has no clip)"""
 
 
