@@ -172,3 +172,38 @@ def test_hinge_angles_of_every_kind_of_chain():
             rot = rot * Rotation.from_rotvec(ang[:, k:k + 1] * ax[k][None])
         got = hinge_angles(rot, axes, np.full(n, -np.pi), np.full(n, np.pi))
         np.testing.assert_allclose(got, ang, atol=1e-6, err_msg=str(axes))
+
+
+def test_a_clip_standing_in_the_floor_is_lifted_onto_it(h3d):
+    """DeepMimic's punch stands about 3.4 cm in the floor: the native conversion lifts it by its
+    stance level (the planted foot's median height), keeping the motion; its walk, which stands
+    above the floor, is left where it is; a world started on the lifted clip at any frame has
+    no contact point below the floor"""
+    import torch
+
+    from diffwalk.envs.imitation import ImitationEnv
+    from diffwalk.learn.playback import make_playback
+    from diffwalk.motion.native import floor_lift
+
+    punch = native_reference(read(Path("mocap/deepmimic/humanoid3d_punch.txt")), h3d)
+    lift = punch.info["floor_lift_m"]
+    assert 0.025 < lift < 0.045
+    assert punch.info["penetration_m"] < punch.info["penetration_before_lift_m"] - 0.02
+    walk = native_reference(read(Path("mocap/deepmimic/humanoid3d_walk.txt")), h3d)
+    assert walk.info["floor_lift_m"] == 0.0
+    # the stance level: still points count, swinging ones do not
+    pts = np.zeros((20, 2, 3))
+    pts[:, 0, 2] = -0.03  # a foot planted 3 cm deep
+    pts[:, 1, 0] = np.arange(20) * 0.1  # a foot swept fast (3 m/s at 30 fps), deeper at first
+    pts[:, 1, 2] = np.where(np.arange(20) < 5, -0.05, 0.1)
+    assert floor_lift(pts, np.zeros(2), 30.0) == pytest.approx(0.03)
+    pts[:, :, 2] += 0.1
+    assert floor_lift(pts, np.zeros(2), 30.0) == 0.0
+    # starts at every frame: lifted where the clip still dips into the floor
+    pb = make_playback(punch, h3d, hz=60.0, dtype=torch.float64)
+    W = pb.frames
+    env = ImitationEnv(h3d, pb, worlds=W, sim_threads=1)
+    env.reset(torch.ones(W, dtype=torch.bool), phase_steps=torch.arange(W))
+    low = env.observer.lowest_point(env.observer.kinematics(env.q, None)).min(1).values
+    assert float(low.min()) >= -1e-6  # (float32 states)
+    env.close()

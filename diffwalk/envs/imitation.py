@@ -31,8 +31,9 @@ Terrain (``EnvConfig.terrain``): the worlds stand on its terrains (several varia
 world, ``randomize`` given, draws one at every episode start; otherwise world ``i`` stands on
 variant ``i % variants``). The reference, recorded on flat ground, is moved up by the mean
 ground height within 25 cm of its root (``Observer.ground_under``): its root height, the loss's
-root height and the root-height termination count from the ground; a world put on the
-reference (reset, replay) is lifted further where a contact point would be below the ground.
+root height and the root-height termination count from the ground. A world put on the
+reference (reset, replay) is lifted where a contact point would be below the ground (on flat
+ground too: clips that put a foot into the floor).
 Observed root heights and part contacts count from the ground under them (``Observer``); the
 evaluation's falls too (``fell``).
 """
@@ -185,9 +186,11 @@ class ImitationEnv:
         self.terrain_index = index.to(torch.long).clone()
         self.observer.terrain_index = self.terrain_index
 
-    def _lift_onto_terrain(self, mask: torch.Tensor) -> None:
-        """move the masked worlds up where a contact point of theirs is below the ground"""
-        if self.terrain is None or not bool(mask.any()):
+    def _lift_onto_ground(self, mask: torch.Tensor) -> None:
+        """move the masked worlds up where a contact point of theirs is below the ground (a
+        terrain's, or the plane's: DeepMimic's skill clips put a foot up to 7 cm into the floor,
+        where a world started there is thrown up by the contact's spring)"""
+        if not bool(mask.any()):
             return
         with torch.no_grad():
             gap = self.observer.lowest_point(self.observer.kinematics(self.q.detach(), None)).min(1).values
@@ -251,7 +254,7 @@ class ImitationEnv:
         self.qd = torch.where(m, r["qd"], self.qd)
         self.strength = torch.where(m, torch.ones_like(self.strength), self.strength)
         self._kin = None
-        self._lift_onto_terrain(mask)
+        self._lift_onto_ground(mask)
 
     def replay(self, mask: torch.Tensor) -> None:
         """demonstration replay: the masked worlds take the reference state at their time"""
@@ -281,7 +284,7 @@ class ImitationEnv:
             if self.randomizer.cfg.starts:
                 self.q, self.qd = self.randomizer.perturb_start(mask, self.q, self.qd)
                 self._kin = None
-                self._lift_onto_terrain(mask)  # moved off the reference's path: onto the ground again
+                self._lift_onto_ground(mask)  # moved off the reference's path: onto the ground again
 
     # ------------------------------------------------------------------------------------
     def kinematics(self) -> dict:

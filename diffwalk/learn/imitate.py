@@ -607,7 +607,8 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
                                    "cycle_frames": list(pb.cycle), "fps": ref.fps,
                                    "retarget": {k: v for k, v in ref.info.items()
                                                 if k in ("keypoint_error_m", "foot_skate_m", "penetration_m",
-                                                         "scale", "marker_error_mean_m", "convention")}}}
+                                                         "scale", "marker_error_mean_m", "convention",
+                                                         "floor_lift_m", "penetration_before_lift_m")}}}
     summary["reference"]["clip_contacts"] = results[primary]["clip_contacts"]  # parts the clip puts on the ground
     trajs = {}
     say = (lambda s: print(s, file=sys.stderr)) if progress else None

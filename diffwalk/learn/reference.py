@@ -28,5 +28,7 @@ def load_reference(clip_path, art: Articulation) -> tuple[Reference, str]:
     clip = read(path)
     ref = native_reference(clip, art)
     if ref is not None:
-        return ref, "native (the clip is on the character's own skeleton)"
+        lift = ref.info.get("floor_lift_m", 0.0)
+        return ref, ("native (the clip is on the character's own skeleton"
+                     + (f"; lifted {lift * 100:.1f} cm: it stood in the floor" if lift > 0 else "") + ")")
     return retarget(clip, art).reference, "diffwalk.motion.retarget"

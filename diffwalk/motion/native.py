@@ -144,11 +144,20 @@ def native_reference(clip: Clip, art: Articulation) -> Reference | None:
     lo, hi = art.dof_lower[6:], art.dof_upper[6:]
     violations = int(np.sum((q[:, 7:] < lo - 1e-9) | (q[:, 7:] > hi + 1e-9)))
     cb, cl, cr = contact_points(art)
-    z = (body_pos[:, cb] + np.einsum("tnij,nj->tni", body_rot[:, cb], cl))[..., 2] - cr
+    pts = body_pos[:, cb] + np.einsum("tnij,nj->tni", body_rot[:, cb], cl)
+    z = pts[..., 2] - cr
+    penetration = float(max(0.0, -z.min()))
+    lift = floor_lift(pts, cr, clip.fps)
+    if lift > 0.0:  # the clip stands in the floor: up onto it
+        q[:, 2] += lift
+        body_pos = body_pos.copy()
+        body_pos[..., 2] += lift
+        z = z + lift
     feet = _feet(art)
     contacts = np.stack([np.min(np.where(cb[None] == f, z, np.inf), axis=1) < 0.02 for f in feet], axis=1)
     info = {"convention": "native", "keypoint_error_m": {"mean": float(err.mean()), "max": float(err.max())},
             "limit_violations": violations, "penetration_m": float(max(0.0, -z.min())),
+            "penetration_before_lift_m": penetration, "floor_lift_m": lift,
             "frames": int(clip.frame_count), "fps": float(clip.fps), "loop": bool(clip.loop),
             "loop_declared": clip.loop, "character": art.name, "scale": 1.0}
     loop = bool(clip.loop) if clip.loop is not None else False
@@ -156,6 +165,29 @@ def native_reference(clip: Clip, art: Articulation) -> Reference | None:
                      contact_bodies=tuple(art.body_names[f] for f in feet), fps=clip.fps,
                      phase=np.arange(clip.frame_count) / clip.frame_count, loop=loop,
                      source=str(clip.source), info=info)
+
+
+def floor_lift(points: np.ndarray, radius: np.ndarray, fps: float, still_m_s: float = 0.3) -> float:
+    """How far up a clip must move so that it stands on the floor rather than in it [m]: minus
+    its stance level where that is below the floor, else 0. ``points`` (T, n, 3): the
+    character's contact points per frame (``radius`` (n,) their spheres); the stance level is
+    the median, over the frames whose lowest point is still (horizontal speed below
+    ``still_m_s``: a foot planted, not swinging or landing), of that point's height (all frames
+    where none is). DeepMimic's punch stands 3.4 cm in the floor, its stealthy walk and run
+    1.3-1.5 cm (lifted by that), its walk 7 mm above it (left as it is: the simulated feet sink
+    into the soft ground by about that)."""
+    P = np.asarray(points, dtype=float)
+    z = P[..., 2] - np.asarray(radius, dtype=float)[None]
+    lowest = z.argmin(axis=1)
+    t = np.arange(len(z))
+    low = z[t, lowest]
+    if len(P) > 1:
+        speed = np.linalg.norm(np.gradient(P[..., :2], axis=0), axis=-1)[t, lowest] * float(fps)
+        still = low[speed < still_m_s]
+    else:
+        still = low
+    level = np.median(still if len(still) else low)
+    return float(max(0.0, -level))
 
 
 def _feet(art: Articulation) -> list[int]:

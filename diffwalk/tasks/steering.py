@@ -109,7 +109,7 @@ class SteeringEnv(ImitationEnv):
             if self.randomizer.cfg.starts:
                 self.q, self.qd = self.randomizer.perturb_start(mask, self.q, self.qd)
                 self._kin = None
-                self._lift_onto_terrain(mask)  # moved off the reference's path: onto the ground again
+                self._lift_onto_ground(mask)  # moved off the reference's path: onto the ground again
 
     # ------------------------------------------------------------------------------------
     def command_features(self) -> torch.Tensor:
