@@ -242,3 +242,22 @@ def test_validation_selects_and_test_reports(tmp_path):
     assert test["worlds"] == 4 and test["start_steps"][0] == 0
     decisions = int(np.ceil(0.5 / e.cfg.decision_seconds))
     assert traj["q"].shape[0] == 1 + decisions * e.cfg.frame_skip
+
+
+def test_evaluation_plot_has_a_panel_per_part_it_has(tmp_path):
+    """evaluation.png: pushes, model tests and effort where the evaluation has them; with
+    --no-robustness the effort panel alone (no empty axes); nothing at all: a note"""
+    from PIL import Image
+
+    from diffwalk.evaluation.report import plot
+
+    joints = {"hip": {"peak_Nm": 100.0, "limit_Nm": 200.0, "rms_Nm": 30.0}}
+    rob = {"pushes": {"forward": {"largest_survived_N": 300.0}},
+           "model_tests": {"baseline": {"starts": 16, "falls": 0}}}
+    widths = {}
+    for name, ev in {"all": {"test": {"joints": joints}, "robustness": rob},
+                     "effort": {"test": {"joints": joints}}, "none": {}}.items():
+        plot(dict(ev, character="walker", strength="human", clip="walk.bvh"), None, tmp_path / f"{name}.png")
+        with Image.open(tmp_path / f"{name}.png") as im:
+            widths[name] = im.size[0]
+    assert widths["effort"] == widths["none"] < widths["all"] / 2

@@ -79,7 +79,47 @@ def markdown(ev: dict) -> str:
     return "\n".join(lines)
 
 
+def _pushes_panel(ax, rob: dict) -> None:
+    names = list(rob["pushes"])
+    vals = [rob["pushes"][n]["largest_survived_N"] for n in names]
+    ax.bar(names, vals, color="tab:blue")
+    for i, v in enumerate(vals):
+        ax.text(i, v, f"{v:.0f} N", ha="center", va="bottom", fontsize=8)
+    ax.set_ylabel("largest push survived (0.2 s) [N]")
+    ax.set_title("pushes on the pelvis")
+
+
+def _model_tests_panel(ax, rob: dict) -> None:
+    names = list(rob["model_tests"])
+    ok = [t["starts"] - t["falls"] for t in rob["model_tests"].values()]
+    S = next(iter(rob["model_tests"].values()))["starts"]
+    ax.barh(names, ok, color=["tab:green" if o == S else "tab:red" for o in ok])
+    ax.set_xlim(0, S)
+    ax.set_xlabel(f"starts without a fall (of {S})")
+    ax.set_title("noise and a changed world")
+    ax.invert_yaxis()
+    ax.tick_params(axis="y", labelsize=7)
+
+
+def _effort_panel(ax, test: dict) -> None:
+    names = list(test["joints"])
+    peak = [test["joints"][n]["peak_Nm"] for n in names]
+    lim = [test["joints"][n]["limit_Nm"] for n in names]
+    rms = [test["joints"][n]["rms_Nm"] for n in names]
+    y = range(len(names))
+    ax.barh(y, lim, color="0.85", label="torque limit")
+    ax.barh(y, peak, color="tab:orange", height=0.6, label="peak")
+    ax.barh(y, rms, color="tab:blue", height=0.3, label="RMS")
+    ax.set_yticks(list(y), names, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("drive torque [N m] (test rollouts)")
+    ax.legend(fontsize=7)
+    ax.set_title("effort")
+
+
 def plot(ev: dict, art, path: Path) -> None:
+    """one panel per part the evaluation has: pushes, the noise and model tests, effort (an
+    evaluation with ``--no-robustness`` has the effort panel alone)"""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,40 +127,15 @@ def plot(ev: dict, art, path: Path) -> None:
 
     rob = ev.get("robustness") or {}
     test = ev.get("test") or {}
-    fig, ax = plt.subplots(1, 3, figsize=(16, 4.8))
-    if rob.get("pushes"):
-        names = list(rob["pushes"])
-        vals = [rob["pushes"][n]["largest_survived_N"] for n in names]
-        ax[0].bar(names, vals, color="tab:blue")
-        for i, v in enumerate(vals):
-            ax[0].text(i, v, f"{v:.0f} N", ha="center", va="bottom", fontsize=8)
-        ax[0].set_ylabel("largest push survived (0.2 s) [N]")
-        ax[0].set_title("pushes on the pelvis")
-    if rob.get("model_tests"):
-        names = list(rob["model_tests"])
-        ok = [t["starts"] - t["falls"] for t in rob["model_tests"].values()]
-        S = next(iter(rob["model_tests"].values()))["starts"]
-        colors = ["tab:green" if o == S else "tab:red" for o in ok]
-        ax[1].barh(names, ok, color=colors)
-        ax[1].set_xlim(0, S)
-        ax[1].set_xlabel(f"starts without a fall (of {S})")
-        ax[1].set_title("noise and a changed world")
-        ax[1].invert_yaxis()
-        ax[1].tick_params(axis="y", labelsize=7)
-    if test.get("joints"):
-        names = list(test["joints"])
-        peak = [test["joints"][n]["peak_Nm"] for n in names]
-        lim = [test["joints"][n]["limit_Nm"] for n in names]
-        rms = [test["joints"][n]["rms_Nm"] for n in names]
-        y = range(len(names))
-        ax[2].barh(y, lim, color="0.85", label="torque limit")
-        ax[2].barh(y, peak, color="tab:orange", height=0.6, label="peak")
-        ax[2].barh(y, rms, color="tab:blue", height=0.3, label="RMS")
-        ax[2].set_yticks(list(y), names, fontsize=7)
-        ax[2].invert_yaxis()
-        ax[2].set_xlabel("drive torque [N m] (test rollouts)")
-        ax[2].legend(fontsize=7)
-        ax[2].set_title("effort")
+    panels = ([(_pushes_panel, rob)] if rob.get("pushes") else []) \
+        + ([(_model_tests_panel, rob)] if rob.get("model_tests") else []) \
+        + ([(_effort_panel, test)] if test.get("joints") else [])
+    fig, ax = plt.subplots(1, max(len(panels), 1), figsize=(5.4 * max(len(panels), 1) + 0.4, 4.8), squeeze=False)
+    for a, (draw, data) in zip(ax[0], panels):
+        draw(a, data)
+    if not panels:
+        ax[0, 0].axis("off")
+        ax[0, 0].text(0.5, 0.5, "no test rollouts, pushes or model tests to show", ha="center", va="center")
     fig.suptitle(f"{ev.get('character')} ({ev.get('strength')}) imitating {Path(str(ev.get('clip'))).name}",
                  fontsize=10)
     fig.tight_layout()
