@@ -408,7 +408,7 @@ def test_humanoid3d_runs_at_deepmimics_rate_without_retargeting(tmp_path):
 
 
 def test_stable_validations_stop_training(walker, playback):
-    from diffwalk.learn.imitate import stable
+    from diffwalk.learn.runfiles import stable
 
     ok = {"val/score": 1.0, "val/starts_without_fall": 1.0, "val/pose_error_m": 0.010}
     hist = [{"train/loss": 1.0}] + [dict(ok) for _ in range(3)]
@@ -421,7 +421,7 @@ def test_stable_validations_stop_training(walker, playback):
 
 
 def test_the_budget_extends_while_the_validation_improves(walker, playback):
-    from diffwalk.learn.imitate import improving
+    from diffwalk.learn.runfiles import improving
 
     def vals(*scores):
         return [{"train/loss": 1.0}] + [{"val/score": s} for s in scores]

@@ -77,7 +77,10 @@ def test_an_environment_on_many_clips(setup):
     for w in range(6):
         want = (a if c[w] == 0 else b).at(MultiPlayback.split(env.k[w:w + 1])[1])["q"][0].clone()
         want[7:] = torch.clamp(want[7:], torch.as_tensor(art.dof_lower[6:]), torch.as_tensor(art.dof_upper[6:]))
-        torch.testing.assert_close(env.q[w], want.to(env.q.dtype))  # (inside the joint limits)
+        got = env.q[w].clone()
+        assert 0.0 <= float(got[2] - want[2]) < 0.01  # lifted where a foot dips into the floor
+        got[2] = want[2]
+        torch.testing.assert_close(got, want.to(env.q.dtype))  # (inside the joint limits)
     from diffwalk.learn.observations import observation_groups
 
     obs = env.observe()

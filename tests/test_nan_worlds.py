@@ -103,7 +103,7 @@ def test_an_update_that_makes_parameters_non_finite_is_undone(walker, playback):
 
 
 def test_a_non_finite_policy_is_never_written(tmp_path, capsys):
-    from diffwalk.learn.imitate import finite_weights, save_finite_policy
+    from diffwalk.learn.runfiles import finite_weights, save_finite_policy
 
     good = {"w": torch.ones(3), "steps": torch.tensor(4)}
     bad = {"w": torch.tensor([1.0, float("nan"), 2.0]), "steps": torch.tensor(4)}

@@ -68,9 +68,7 @@ file whose first record purges the steps logged after the checkpoint.
 from __future__ import annotations
 
 import copy
-import csv
 import dataclasses
-import math
 import sys
 import time
 from pathlib import Path
@@ -79,8 +77,10 @@ import numpy as np
 import torch
 
 from ..errors import UsageError
-from ..rundir import atomic_open, atomic_torch_save, jsonable, load_weights, make_run_dir, resume_run_dir, write_json
+from ..rundir import atomic_torch_save, jsonable, make_run_dir, resume_run_dir, write_json
 from .config import ConfigError, ImitateConfig, quick_config, save_config
+from .runfiles import (Writer, eval_schedule, existing_checkpoint, finite_weights, improving, load_checkpoint,
+                       save_finite_policy, stable, write_history)
 
 ENV_STEP = "one policy decision of one world (frame_skip physics steps of the control rate)"
 
@@ -170,94 +170,6 @@ def resolve_config(args) -> ImitateConfig:
     return cfg.override(over) if over else cfg
 
 
-def _atomic_torch_save(obj, path: Path) -> None:
-    atomic_torch_save(obj, path)
-
-
-def finite_weights(sd) -> bool:
-    """whether every floating-point tensor of a state_dict (or None) is finite"""
-    return sd is not None and all(bool(torch.isfinite(v).all()) for v in sd.values()
-                                  if torch.is_tensor(v) and v.is_floating_point())
-
-
-def save_finite_policy(sd, path: Path, what: str = "the policy") -> bool:
-    """write the policy ``sd`` to ``path`` only if its parameters are finite; otherwise leave the
-    file as it is (the last finite policy written there, if any), say so on stderr, return False"""
-    if finite_weights(sd):
-        _atomic_torch_save(sd, path)
-        return True
-    print(f"diffwalk imitate: {what} has non-finite parameters: not written; {path.name} keeps the last "
-          f"finite policy" + ("" if path.is_file() else " (none yet)"), file=sys.stderr)
-    return False
-
-
-class _Writer:
-    """TensorBoard scalars (one subdirectory per method) and the progress bar."""
-
-    def __init__(self, out: Path, method: str, total: int, progress: bool, initial: int = 0):
-        from torch.utils.tensorboard import SummaryWriter
-        from tqdm import tqdm
-
-        # the first event purges the steps logged after ``initial`` (by a killed run resumed from there)
-        self.tb = SummaryWriter(log_dir=str(out / "tensorboard" / method), purge_step=initial + 1)
-        self.method = method
-        self.total = total
-        self.bar = tqdm(total=total, initial=min(initial, total), unit="step", unit_scale=True, desc=method,
-                        disable=not progress, dynamic_ncols=True, file=sys.stderr)
-        self.last = min(initial, total)
-        self.val = None
-
-    def __call__(self, step: int, m: dict) -> None:
-        for k, v in m.items():
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)):
-                self.tb.add_scalar(k, float(v), step)
-        if "val/pose_error_m" in m:
-            self.val = m
-        step = min(step, self.total)
-        self.bar.update(max(step - self.last, 0))
-        self.last = step
-        post = {"train_err": f"{m.get('train/pose_error_m', float('nan')):.3f}m"}
-        if self.val is not None:  # the latest validation: starts that walk, their pose error
-            post["val"] = (f"{self.val['val/starts_without_fall'] * 100:.0f}% walk, "
-                           f"{self.val['val/pose_error_m']:.3f}m")
-        if "train/grad_norm" in m:
-            post["grad"] = f"{m['train/grad_norm']:.2g}"
-        if m.get("train/nan_world_resets"):
-            post["nan_resets"] = int(m["train/nan_world_resets"])
-        self.bar.set_postfix(post, refresh=False)
-
-    def close(self):
-        self.bar.close()
-        self.tb.flush()
-        self.tb.close()
-
-
-def _finish_history(out: Path, histories: dict, art, cfg: ImitateConfig, what: str) -> None:
-    """history.csv and learning_curve.png of a run"""
-    from .plots import learning_curves
-
-    learning_curves(histories, out / "learning_curve.png",
-                    title=f"{art.name} imitating {what}: validation ({cfg.eval.starts} starts, action noise "
-                          f"{cfg.eval.validation_noise:g}) during training")
-    _write_history(out, histories)
-
-
-def _write_history(out: Path, histories: dict[str, list[dict]]) -> None:
-    keys = sorted({k for h in histories.values() for m in h for k in m})
-    with atomic_open(out / "history.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["method"] + keys)
-        for method, h in histories.items():
-            for m in h:
-                w.writerow([method] + [m.get(k, "") for k in keys])
-
-
-def _eval_schedule(it: int, every: int) -> bool:
-    """validate every ``every`` iterations, five times as often during the first 4 * every"""
-    dense = max(every // 5, 1)
-    return it % every == 0 or (it <= 4 * every and it % dense == 0)
-
-
 # ------------------------------------------------------------------------------------------
 
 
@@ -317,7 +229,7 @@ def run(args) -> int:
     if args.resume:
         cfg, out = _resume_config(args)
         ckpt_path = out / "checkpoint.pt"
-        ckpt = _load_checkpoint(ckpt_path) if ckpt_path.is_file() else None  # before anything is rewritten
+        ckpt = load_checkpoint(ckpt_path) if ckpt_path.is_file() else None  # before anything is rewritten
     else:
         try:
             cfg = resolve_config(args)
@@ -426,12 +338,12 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
         validate.calls = int(ckpt["gradient"].get("validator_calls", 0))  # the seeds of the next validations
         if ckpt["gradient"].get("done") and resume["env_steps"] >= g.max_env_steps:
             print("gradient: already finished in the checkpoint", file=sys.stderr)
-    writer = _Writer(out, "gradient", g.max_env_steps, progress, initial=0 if resume is None else resume["env_steps"])
+    writer = Writer(out, "gradient", g.max_env_steps, progress, initial=0 if resume is None else resume["env_steps"])
     counter = {"it": 0 if resume is None else int(resume["iteration"])}
 
     def maybe_eval(p):
         counter["it"] += 1
-        if not _eval_schedule(counter["it"], g.eval_every):
+        if not eval_schedule(counter["it"], g.eval_every):
             return {}
         m = validate(p)
         if better(m, best["metrics"]) and finite_weights(p.state_dict()):
@@ -446,11 +358,11 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
             return
         blob = {"gradient": {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
                              "done": False, "validator_calls": validate.calls}}
-        if ckpt_prev := _existing_ckpt(out):
+        if ckpt_prev := existing_checkpoint(out):
             blob = {**ckpt_prev, **blob}
-        _atomic_torch_save(blob, out / "checkpoint.pt")
-        _atomic_torch_save(state["policy"], out / "policy_last.pt")
-        _write_history(out, {"gradient": state["history"]})  # to follow a long run
+        atomic_torch_save(blob, out / "checkpoint.pt")
+        atomic_torch_save(state["policy"], out / "policy_last.pt")
+        write_history(out, {"gradient": state["history"]})  # to follow a long run
 
     def stop_fn(history):
         return stable(history, g.stop_after, g.stop_pose_error_m)
@@ -478,10 +390,10 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
     if finite_weights(last_sd) and (better(m_last, best["metrics"]) or not finite_weights(best["policy"])):
         best["metrics"], best["policy"] = dict(m_last), copy.deepcopy(last_sd)
     if finite_weights(state["policy"]) and finite_weights(best["policy"]):
-        blob = _existing_ckpt(out) or {}
+        blob = existing_checkpoint(out) or {}
         blob["gradient"] = {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
                             "done": True, "validator_calls": calls}
-        _atomic_torch_save(blob, out / "checkpoint.pt")
+        atomic_torch_save(blob, out / "checkpoint.pt")
     save_finite_policy(last_sd, out / "policy_last.pt", "the last policy")
     if not save_finite_policy(best["policy"], out / "policy.pt", "the best policy"):
         raise UsageError(f"{out}: training gave no policy with finite parameters")
@@ -495,37 +407,6 @@ def _run_gradient(cfg: ImitateConfig, art, pb, out: Path, ckpt: dict | None, pro
             "skipped_batches": int(state["skipped_batches"]), "this_session_seconds": train_seconds,
             "nan_world_resets": int(state.get("nan_world_resets", 0)),
             "pushes": getattr(env.randomizer, "pushes", 0), "clip_contacts": env.clip_contacts}
-
-
-def stable(history: list[dict], count: int, pose_error_m: float) -> bool:
-    """the last ``count`` validations each had every start walking with a pose error of at
-    most ``pose_error_m``"""
-    vals = [m for m in history if "val/score" in m][-count:] if count else []
-    if count <= 0 or len(vals) < count:
-        return False
-    return all(m["val/starts_without_fall"] >= 1.0 and m["val/pose_error_m"] <= pose_error_m for m in vals)
-
-
-def improving(history: list[dict], window: int, min_gain: float) -> bool:
-    """the best validation score of the last ``window`` validations beats every earlier one by
-    at least ``min_gain`` (the validation still improves)"""
-    scores = [m["val/score"] for m in history if "val/score" in m]
-    if len(scores) <= window:
-        return bool(scores)
-    return max(scores[-window:]) >= max(scores[:-window]) + min_gain
-
-
-def _load_checkpoint(path: Path) -> dict:
-    """a checkpoint, tensors and plain data only (``weights_only``: a pickle's code is never run)"""
-    ckpt = load_weights(path, "not a diffwalk checkpoint")
-    if not isinstance(ckpt, dict):
-        raise UsageError(f"{path}: not a diffwalk checkpoint (a {type(ckpt).__name__}, expected a mapping)")
-    return ckpt
-
-
-def _existing_ckpt(out: Path):
-    p = out / "checkpoint.pt"
-    return _load_checkpoint(p) if p.is_file() else None
 
 
 def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: bool) -> dict:
@@ -548,12 +429,12 @@ def _run_ppo(cfg: ImitateConfig, art, pb, out: Path, resume: bool, progress: boo
 
     ck = out / "ppo_checkpoint.pt"
     res_path = ck if (resume and ck.is_file()) else None
-    writer = _Writer(out, "ppo", p.max_env_steps, progress)
+    writer = Writer(out, "ppo", p.max_env_steps, progress)
     outp = train_ppo(venv, cfg=p, policy_cfg=cfg.policy, seed=cfg.seed, eval_fn=eval_fn, progress_fn=writer,
                      resume=res_path)
     writer.close()
     save_ppo_checkpoint(outp, ck)
-    _atomic_torch_save(ppo_state_dict(outp["model"], outp["norm"]), out / "ppo_policy.pt")
+    atomic_torch_save(ppo_state_dict(outp["model"], outp["norm"]), out / "ppo_policy.pt")
     venv.close()
     validate.close()
     # PPO's last policy is the one evaluated (SB3 keeps no copies of earlier ones)
@@ -677,7 +558,7 @@ def _finish(cfg: ImitateConfig, art, pb, ref, retargeter: str, out: Path, result
     summary["outputs"] = write_run_outputs(cfg.eval, art, pb, ref, cfg.clip, out, t, cfg.env.physics_hz,
                                            title=f"{art.name} imitating {Path(cfg.clip).name} ({primary})",
                                            terrain=cfg.env.terrain.build())
-    _write_history(out, histories)
+    write_history(out, histories)
     summary["time/run_wall_seconds"] = time.perf_counter() - t_run
     write_json(out / "metrics.json", jsonable(summary))
     print(f"{out}: test pose error {summary['test/pose_error_m']:.4f} m (worst start "

@@ -46,7 +46,8 @@ def run_multi(args) -> int:
     """the ``--multi`` command (see the module docstring)"""
     from .batch import clip_names, expand_clips
     from .config import ConfigError, ImitateConfig, save_config
-    from .imitate import _finish_history, _load_checkpoint, _run_gradient, for_character, resolve_config
+    from .imitate import _run_gradient, for_character, resolve_config
+    from .runfiles import finish_history, load_checkpoint
     from .multiclip import MultiPlayback
 
     t_run = time.perf_counter()
@@ -61,7 +62,7 @@ def run_multi(args) -> int:
             cfg = ImitateConfig.from_run(json.loads((out / "config.json").read_text()), where=str(out / "config.json"))
         except ConfigError as e:
             raise UsageError(str(e)) from None
-        ckpt = _load_checkpoint(out / "checkpoint.pt") if (out / "checkpoint.pt").is_file() else None
+        ckpt = load_checkpoint(out / "checkpoint.pt") if (out / "checkpoint.pt").is_file() else None
     else:
         if not args.clip:
             raise UsageError("--multi: give the clips to train on (files, folders or globs)")
@@ -98,7 +99,7 @@ def run_multi(args) -> int:
     for split, items, nm in (("train", loaded, names[:len(clips)]), ("track", tracked, names[len(clips):])):
         for name, clip, (ref, pb, fitted) in zip(nm, clips if split == "train" else tracks, items):
             rows.append(_test_clip(policy, art, pb, fitted, cfg, name, clip, split, say))
-    _finish_history(out, {"gradient": res["history"]}, art, cfg, f"{len(clips)} clips")
+    finish_history(out, {"gradient": res["history"]}, art, cfg, f"{len(clips)} clips")
     summary = {"clips": rows, "character": art.name, "strength": art.strength, "seed": cfg.seed,
                "time/env_steps": res["env_steps"], "time/wall_seconds": res["train_wall_seconds"],
                "stopped_early": res["stopped_early"], "budget_extended": res.get("extended", False),

@@ -185,9 +185,9 @@ def run(args) -> int:
             prob = resolve(args)
             if not hasattr(prob, "commands"):
                 return _run_imitation(prob, args)
-        from ..learn.imitate import _existing_ckpt
+        from ..learn.runfiles import existing_checkpoint
 
-        ckpt = _existing_ckpt(out)  # None: killed before its first checkpoint, which starts it again
+        ckpt = existing_checkpoint(out)  # None: killed before its first checkpoint, which starts it again
     else:
         prob = resolve(args)
         if not hasattr(prob, "commands"):

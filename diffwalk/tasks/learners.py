@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..errors import UsageError
-from ..learn.imitate import _eval_schedule, _existing_ckpt, _Writer, _write_history, finite_weights, save_finite_policy
+from ..learn.runfiles import Writer, eval_schedule, existing_checkpoint, finite_weights, save_finite_policy, write_history
 from ..rundir import atomic_torch_save as _atomic_torch_save
 from .evaluate import run_schedules, validation_score
 from .schedule import random_schedule
@@ -79,7 +79,7 @@ def better(a: dict, b: dict | None) -> bool:
     return b is None or a["val/score"] < b["val/score"]
 
 
-class SteerWriter(_Writer):
+class SteerWriter(Writer):
     """the progress bar shows the latest validation's falls and velocity error"""
 
     def __call__(self, step: int, m: dict) -> None:
@@ -119,7 +119,7 @@ def run_gradient(problem, art, tables, out: Path, ckpt: dict | None, progress: b
     def maybe_eval(p):
         counter["it"] += 1
         env.commands.set_curriculum(counter["it"] * g.worlds * g.horizon)
-        if not _eval_schedule(counter["it"], e.eval_every):
+        if not eval_schedule(counter["it"], e.eval_every):
             return {}
         m = validate(p)
         if better(m, best["metrics"]) and finite_weights(p.state_dict()):
@@ -132,11 +132,11 @@ def run_gradient(problem, art, tables, out: Path, ckpt: dict | None, progress: b
             return
         blob = {"gradient": {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"],
                              "done": False}}
-        if prev := _existing_ckpt(out):
+        if prev := existing_checkpoint(out):
             blob = {**prev, **blob}
         _atomic_torch_save(blob, out / "checkpoint.pt")
         _atomic_torch_save(state["policy"], out / "policy_last.pt")
-        _write_history(out, {"gradient": state["history"]})
+        write_history(out, {"gradient": state["history"]})
 
     t0 = time.perf_counter()
     state = train(env, policy=policy, horizon=g.horizon, lr=g.lr, lr_final=g.lr_final, lr_decay_steps=g.lr_decay_steps,
@@ -151,7 +151,7 @@ def run_gradient(problem, art, tables, out: Path, ckpt: dict | None, progress: b
     m_last = validate(last)
     if finite_weights(last_sd) and (better(m_last, best["metrics"]) or not finite_weights(best["policy"])):
         best["metrics"], best["policy"] = dict(m_last), copy.deepcopy(last_sd)
-    blob = _existing_ckpt(out) or {}
+    blob = existing_checkpoint(out) or {}
     blob["gradient"] = {"train": state, "best_metrics": best["metrics"], "best_policy": best["policy"], "done": True}
     _atomic_torch_save(blob, out / "checkpoint.pt")
     save_finite_policy(last_sd, out / "policy_last.pt", "the last policy")

@@ -89,7 +89,7 @@ def targets(h: dict, stand: dict | None) -> dict:
 def finish(problem, art, tables, out: Path, results: dict, t_run: float, progress: bool) -> dict:
     from ..motion.bvh import write_bvh
     from ..sim.export import clip_from_trajectory
-    from ..learn.imitate import _write_history
+    from ..learn.runfiles import write_history
     from ..learn.plots import preview
     from . import plots
 
@@ -135,7 +135,7 @@ def finish(problem, art, tables, out: Path, results: dict, t_run: float, progres
         summary["comparison"] = {"steps_to_velocity_error_0.2": c}
     # files
     hist = {m: r["history"] for m, r in results.items()}
-    _write_history(out, hist)
+    write_history(out, hist)
     name = Path(problem.source).stem if problem.source else "problem"
     plots.learning_curves(hist, out / "learning_curve.png", title=f"{art.name}, {name}: validation on "
                           f"{e.validation_schedules} random command schedules of {e.validation_seconds:g} s")
