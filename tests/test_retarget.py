@@ -542,3 +542,35 @@ def test_a_foot_turning_on_the_floor_turns_with_the_clip():
     assert yaw[b - 1] - yaw[a] > 30.0
     assert m["foot_skate_m"]["mean"] <= 0.002
     assert m["keypoint_error_m"]["max"] <= 0.08
+
+
+def test_swing_clearance_lifts_a_skimming_swing_foot():
+    """DeepMimic's zombie walk skims the floor with its swing foot (1.5 mm in the tenth of the
+    swing frames closest to it); ``swing_clearance`` holds a foot not in contact that high above
+    it without moving the key points off the clip; a bad value is a MotionError"""
+    from diffwalk.character.articulation import contact_points
+
+    art = load_character("humanoid3d")
+    clip = read("mocap/deepmimic/humanoid3d_zombie_walk.txt")
+    cb, cl, cr = contact_points(art)
+
+    def swing_low(res):
+        ref = res.reference
+        bp, br = forward_kinematics(art, ref.q)
+        P = bp[:, cb] + np.einsum("tnij,nj->tni", br[:, cb], cl)
+        z = P[..., 2] - cr
+        out = []
+        for k, name in enumerate(ref.contact_bodies):
+            m = cb == art.body_names.index(name)
+            low = z[:, m].min(1)
+            out.append(low[~ref.contacts[:, k]].min())
+        return min(out)
+
+    plain = retarget(clip, art)
+    lifted = retarget(clip, art, options=RetargetOptions(swing_clearance=0.015))
+    assert swing_low(plain) < 0.005
+    assert swing_low(lifted) > 0.0135
+    assert lifted.metrics["keypoint_error_m"]["mean"] < plain.metrics["keypoint_error_m"]["mean"] + 0.002
+    for bad in (-0.01, 0.5, float("nan")):
+        with pytest.raises(MotionError, match="swing_clearance"):
+            RetargetOptions(swing_clearance=bad)

@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=REFERENCE_FPS,
                         help=f"frame rate of the reference (default: {REFERENCE_FPS:g}, the "
                              f"simulator's physics rate)")
+    parser.add_argument("--swing-clearance", type=float, default=0.0, metavar="M",
+                        help="hold a foot that is not in contact at least M metres above the floor "
+                             "(a clip whose swing foot skims it; default 0)")
     parser.add_argument("--units", default="auto",
                         help=f"BVH length unit: auto, {', '.join(UNITS)} or metres per unit")
     parser.add_argument("--up", choices=("auto", "y", "z"), default="auto", help="BVH up axis")
@@ -99,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     if bvh is not None and bvh.resolve() == out.resolve():
         raise MotionError(f"{out}: the reference and the BVH would be the same file")
     clip = read(args.clip, units=args.units, up=args.up)
-    result = retarget(clip, args.character, joint_map=args.map, options=RetargetOptions(fps=args.fps))
+    options = RetargetOptions(fps=args.fps, swing_clearance=args.swing_clearance)
+    result = retarget(clip, args.character, joint_map=args.map, options=options)
     result.reference.save(out)
     if bvh is not None:
         write_bvh(result.clip, bvh, units="cm", up="y")

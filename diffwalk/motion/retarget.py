@@ -174,6 +174,11 @@ class RetargetOptions:
     """weight of the squared horizontal motion of a contact foot's touching points [1/m^2]"""
     penetration_weight: float = 1e4
     """weight of the squared depth of a contact point below the floor [1/m^2]"""
+    swing_clearance: float = 0.0
+    """the contact points of a foot not in contact are held at least this high above the floor
+    (with ``penetration_weight``) [m]: a clip whose swing foot skims the floor (DeepMimic's
+    zombie walk, 1.5-2 mm in a tenth of its swing frames) trips a simulated character that
+    tracks it within millimetres; 0: above the floor only"""
     contact_height: float = 0.02
     """a foot point is low enough for contact within this of its flat-foot height [m]"""
     contact_speed: float = 0.4
@@ -208,6 +213,9 @@ class RetargetOptions:
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise MotionError(f"retarget option {f} must be a positive number, got {v!r}")
+        v = self.swing_clearance
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v < 0.2):
+            raise MotionError(f"retarget option swing_clearance must be in [0, 0.2) m, got {v!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -456,6 +464,8 @@ class _Objective:
         self.wrest = np.zeros(kin.nv)
         self.wrest[6:] = opt.rest_weight
         self.contact = [False] * len(foot_points)
+        self.floor = np.zeros(len(contact_radius))
+        """per contact point the height it is held above (0; ``swing_clearance`` for a swing foot's)"""
         self.pin_index = np.zeros(0, dtype=int)
         self.pin_xy = np.zeros((0, 2))
         self.best_f = np.inf
@@ -537,7 +547,7 @@ class _Objective:
         f = self.value(x, g)
         lam = None
         for _ in range(iterations):
-            z = kin.P[nk:, 2] - self.radius
+            z = kin.P[nk:, 2] - self.radius - self.floor
             JP, JD = kin.jacobian(self._jacobian_rows(z))
             Wp = np.zeros((JP.shape[0], 3))
             # points at or near the floor: their penalty's curvature (conservative for those
@@ -630,7 +640,7 @@ class _Objective:
         f += o.pelvis_weight * float(rd @ rd)
         GD = (2.0 * o.pelvis_weight * rd)[None]
         z = P[nk:, 2] - self.radius
-        pen = np.minimum(z, 0.0)
+        pen = np.minimum(z - self.floor, 0.0)
         f += o.penetration_weight * float(pen @ pen)
         GP[nk:, 2] += 2.0 * o.penetration_weight * pen
         for foot, on in enumerate(self.contact):
@@ -1015,6 +1025,10 @@ def retarget(clip: Clip, character: Articulation | str, *,
         objective.targets = tgt[t]
         objective.up = pelvis_up[t]
         objective.contact = [bool(contacts[t, 0]), bool(contacts[t, 1])]
+        objective.floor[:] = 0.0
+        for k in range(2):
+            if not contacts[t, k]:
+                objective.floor[foot_points[k]] = o.swing_clearance
         if t == 0:
             objective.R0 = R_first
             objective.xhat = x0.copy()
