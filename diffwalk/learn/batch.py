@@ -425,7 +425,8 @@ def run_batch(args) -> int:
         else:
             j.status, j.rc, j.error = "pending", None, None
             todo.append(j)
-    backend = f"ray {args.ray}" if args.ray is not None else f"local, {workers} workers x {threads} threads"
+    backend = (f"ray {args.ray}" if args.ray is not None else
+               f"local, {workers} worker{'s' if workers != 1 else ''} x {threads} thread{'s' if threads != 1 else ''}")
     batch = Batch(out, jobs, backend, workers or 0, sessions=(prev or {}).get("sessions") if args.resume else None,
                   batch_id=(prev or {}).get("id") if args.resume else None)
     batch.save()
