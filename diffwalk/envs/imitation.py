@@ -188,7 +188,7 @@ class ImitationEnv:
 
     def _lift_onto_ground(self, mask: torch.Tensor) -> None:
         """move the masked worlds up where a contact point of theirs is below the ground (a
-        terrain's, or the plane's: DeepMimic's skill clips put a foot up to 7 cm into the floor,
+        terrain's, or the plane's: DeepMimic's skill clips put a foot up to 7.5 cm into the floor,
         where a world started there is thrown up by the contact's spring)"""
         if not bool(mask.any()):
             return

@@ -282,11 +282,16 @@ EPISODES = ("auto", "loop", "whole")
 def cycle_seam_m(ref: Reference, cycle: tuple[int, int]) -> float:
     """the mean distance [m] between the root-relative body positions (heading frame) of a
     cycle's first and last frames: how well the cycle closes"""
-    f, _ = _pose_features(ref)
-    nb = (f.shape[1] - 1) // 3
-    p = np.stack([f[:, :nb], f[:, nb:2 * nb], f[:, 2 * nb:3 * nb]], -1)
+    p = _part_positions(ref)
     a, b = cycle
     return float(np.linalg.norm(p[a] - p[b], axis=-1).mean())
+
+
+def _part_positions(ref: Reference) -> np.ndarray:
+    """(T, nb, 3) root-relative body positions in the heading frame (``_pose_features``' poses)"""
+    f, _ = _pose_features(ref)
+    nb = (f.shape[1] - 1) // 3
+    return np.stack([f[:, :nb], f[:, nb:2 * nb], f[:, 2 * nb:3 * nb]], -1)
 
 
 def cycle_repeats(ref: Reference, cycle: tuple[int, int], tolerance_m: float) -> float:
@@ -294,12 +299,10 @@ def cycle_repeats(ref: Reference, cycle: tuple[int, int], tolerance_m: float) ->
     cycle's length and R the longest run of consecutive frames t, through the cycle's first
     frame, whose pose is within ``tolerance_m`` of frame t + L's (the mean distance over the
     parts, root-relative, heading frame: ``cycle_seam_m``'s measure). A walk's stride repeats
-    for as many strides as it walks (1.3-6 on the clips of ``../shared/mocap``); a performance
+    for as many strides as it walks (1.3-6 on the start-walk-stop clips measured); a performance
     whose first and last poses merely happen to meet closes once (CMU 131_01's 4.8 s "cycle" of
     a moonwalk and a lunge: 1.06)."""
-    f, _ = _pose_features(ref)
-    nb = (f.shape[1] - 1) // 3
-    p = np.stack([f[:, :nb], f[:, nb:2 * nb], f[:, 2 * nb:3 * nb]], -1)
+    p = _part_positions(ref)
     a, b = cycle
     L = b - a
     if L < 1 or L >= len(p):
@@ -307,12 +310,10 @@ def cycle_repeats(ref: Reference, cycle: tuple[int, int], tolerance_m: float) ->
     ok = np.linalg.norm(p[L:] - p[:-L], axis=-1).mean(1) <= tolerance_m
     if not ok[a]:
         return 1.0
-    i, j = a, a
-    while i > 0 and ok[i - 1]:
-        i -= 1
-    while j < len(ok) - 1 and ok[j + 1]:
-        j += 1
-    return 1.0 + (j - i + 1) / L
+    gaps = np.flatnonzero(~ok)  # the run of ok frames through a lies between two of these
+    i = gaps[gaps < a].max(initial=-1) + 1
+    j = gaps[gaps > a].min(initial=len(ok))
+    return 1.0 + (j - i) / L
 
 
 def choose_episode(ref: Reference, episode: str = "auto", min_cycle_seconds: float = 0.8,

@@ -176,9 +176,9 @@ class RetargetOptions:
     """weight of the squared depth of a contact point below the floor [1/m^2]"""
     swing_clearance: float = 0.0
     """the contact points of a foot not in contact are held at least this high above the floor
-    (with ``penetration_weight``) [m]: a clip whose swing foot skims the floor (DeepMimic's
-    zombie walk, 1.5-2 mm in a tenth of its swing frames) trips a simulated character that
-    tracks it within millimetres; 0: above the floor only"""
+    (with ``penetration_weight``) [m], for a clip whose swing foot skims the floor (DeepMimic's
+    zombie walk: 1.5-2 mm in the tenth of its swing frames nearest it); 0: above the floor
+    only"""
     contact_height: float = 0.02
     """a foot point is low enough for contact within this of its flat-foot height [m]"""
     contact_speed: float = 0.4
