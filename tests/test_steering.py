@@ -230,6 +230,66 @@ def test_extrapolation_equals_commit(walker, tables):
         cr.at(cr.k - 1)
 
 
+def test_blend_is_the_weighted_interpolation_of_each_gait(tables):
+    """the one-gather blend against each gait's frames interpolated on their own (numpy)"""
+    from diffwalk.tasks.gaits import GaitTables
+
+    tables = GaitTables(tables.gaits, dtype=torch.float64)
+    g = torch.Generator().manual_seed(4)
+    W = 64
+    ph = torch.rand(W, generator=g, dtype=torch.float64)
+    ph[:2] = torch.tensor([0.0, 1.0 - 1e-9], dtype=torch.float64)
+    w = torch.rand(W, tables.count, generator=g, dtype=torch.float64)
+    w[:8] = torch.nn.functional.one_hot(torch.arange(8) % tables.count, tables.count).double()
+    w = w / w.sum(1, keepdim=True)
+    out = tables.sample(ph, w)
+    for i in range(W):
+        exp = {"sway": 0.0, "height": 0.0, "hinges": 0.0}
+        quats = []
+        for j, gait in enumerate(tables.gaits):
+            n = len(gait.height)
+            x = float(ph[i]) * n
+            a = int(np.floor(x)) % n
+            b, f = (a + 1) % n, x - np.floor(x)
+            for key in exp:
+                arr = np.asarray(getattr(gait, key), dtype=float)
+                exp[key] = exp[key] + float(w[i, j]) * (arr[a] * (1 - f) + arr[b] * f)
+            qa, qb = np.asarray(gait.quat[a], float), np.asarray(gait.quat[b], float)
+            qb = -qb if qa @ qb < 0 else qb
+            quats.append(qa * (1 - f) + qb * f)
+        top = quats[int(np.argmax(w[i].numpy()))]
+        q = sum(float(w[i, j]) * (qj if qj @ top >= 0 else -qj) for j, qj in enumerate(quats))
+        for key, v in exp.items():
+            np.testing.assert_allclose(out[key][i].numpy(), v, atol=1e-12)
+        np.testing.assert_allclose(out["quat"][i].numpy(), q / np.linalg.norm(q), atol=1e-12)
+    # the phase rate: each moving gait at speed / its speed (clamped) of its own rate
+    speed = torch.linspace(0.0, 2.5, W, dtype=torch.float64)
+    rate = tables.phase_rate(w, speed, 0.6, 1.5)
+    exp = sum(w[:, j] * (speed / tables.gaits[j].speed).clamp(0.6, 1.5) / tables.gaits[j].period
+              for j in range(tables.count) if tables.gaits[j].speed > 1e-6)
+    torch.testing.assert_close(rate, exp)
+
+
+def test_reference_motion_is_computed_when_read(walker, tables):
+    """``at`` gives the pose at once and the velocities and kinematics on first use: the same
+    values, every key listed, a copy complete"""
+    cr = _cref(walker, tables, 2)
+    m = torch.ones(2, dtype=torch.bool)
+    cr.command(m, velocity=torch.tensor([[1.0, 0.0], [-0.5, 0.0]], dtype=torch.float64),
+               facing=torch.tensor([0.0, 0.3], dtype=torch.float64), stand=torch.tensor([False, False]))
+    cr.reset(m, torch.zeros(2, dtype=torch.long), torch.zeros(2, 2, dtype=torch.float64))
+    r = cr.at(cr.k + 3)
+    assert "qd" in r and "body_pos" in r and "missing" not in r and r.get("missing", 5) == 5
+    q0, q1 = r["q"], cr.at(cr.k + 4)["q"]
+    torch.testing.assert_close(r["qd"][:, :3], (q1[:, :3] - q0[:, :3]) * 75.0)
+    torch.testing.assert_close(r["qd"][:, 6:], (q1[:, 7:] - q0[:, 7:]) * 75.0)
+    full = dict(r)
+    assert set(full) >= {"q", "qd", "body_pos", "body_quat", "body_vel", "body_angvel", "com_vel", "path_xy"}
+    torch.testing.assert_close(full["body_pos"], cr.kin(q0, r["qd"])["body_pos"])
+    with pytest.raises(KeyError):
+        r["missing"]
+
+
 # -- the environment -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def env(walker, tables):

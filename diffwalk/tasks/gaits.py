@@ -165,6 +165,14 @@ class GaitTables:
         for grp in self.groups:
             grp.sort(key=lambda i: float(self.speed[i]))
         self.group_direction = t([float(self.direction[g[0]]) for g in self.groups]) if self.groups else t([])
+        # every gait's frames in one table each (gait g's frames start at row offset[g]): one gather
+        # samples all gaits at once
+        self._frames = torch.tensor([len(h) for h in self.height], dtype=torch.long)
+        self._offset = torch.cumsum(self._frames, 0) - self._frames
+        self._flat = {"sway": torch.cat(self.sway), "height": torch.cat(self.height), "quat": torch.cat(self.quat),
+                      "hinges": torch.cat(self.hinges)}
+        self._rate_speed = torch.where(self.moving, self.speed, torch.ones_like(self.speed))
+        self._rate_period = torch.where(self.moving, self.period, torch.ones_like(self.period))
 
     @property
     def count(self) -> int:
@@ -175,36 +183,34 @@ class GaitTables:
 
     def sample(self, phase: torch.Tensor, weights: torch.Tensor) -> dict:
         """the blended pose at ``phase`` (W,) in [0, 1) with ``weights`` (W, G) summing to 1:
-        sway (W, 2), height (W,), quat (W, 4), hinges (W, nh) in the heading frame"""
-        W = phase.shape[0]
-        sway = torch.zeros(W, 2, dtype=self.dtype)
-        height = torch.zeros(W, dtype=self.dtype)
-        quat = torch.zeros(W, 4, dtype=self.dtype)
-        hinges = torch.zeros(W, self.hinges[0].shape[1], dtype=self.dtype)
-        ref_q = None
-        for g in range(self.count):
-            w = weights[:, g]
-            if not bool((w > 0).any()):
-                continue
-            N = self.height[g].shape[0]
-            x = phase.to(self.dtype) * N
-            i0 = torch.floor(x).long() % N
-            i1 = (i0 + 1) % N
-            f = (x - torch.floor(x))[:, None]
-            lerp = lambda a: a[i0] * (1 - f.squeeze(-1) if a.dim() == 1 else 1 - f) + a[i1] * (  # noqa: E731
-                f.squeeze(-1) if a.dim() == 1 else f)
-            qa, qb = self.quat[g][i0], self.quat[g][i1]
-            qb = torch.where(((qa * qb).sum(-1, keepdim=True) < 0), -qb, qb)
-            qg = qa * (1 - f) + qb * f
-            if ref_q is None:
-                ref_q = qg
-            qg = torch.where(((qg * ref_q).sum(-1, keepdim=True) < 0), -qg, qg)
-            sway = sway + w[:, None] * lerp(self.sway[g])
-            height = height + w * lerp(self.height[g])
-            quat = quat + w[:, None] * qg
-            hinges = hinges + w[:, None] * lerp(self.hinges[g])
+        sway (W, 2), height (W,), quat (W, 4), hinges (W, nh) in the heading frame. Every gait is
+        interpolated between its two frames either side of the phase; the root orientations are
+        blended in the hemisphere of the most weighted gait's and normalised"""
+        N = self._frames.to(self.dtype)
+        x = phase.to(self.dtype)[:, None] * N[None, :]  # (W, G)
+        fl = torch.floor(x)
+        i0 = fl.long() % self._frames[None, :]
+        i1 = (i0 + 1) % self._frames[None, :]
+        a0, a1 = self._offset[None, :] + i0, self._offset[None, :] + i1
+        f = (x - fl)[..., None]  # (W, G, 1)
+        w = weights.to(self.dtype)[..., None]
+        T = self._flat
+
+        def blend(name):
+            v = T[name]
+            lo, hi = v[a0], v[a1]
+            if v.dim() == 1:
+                return (w[..., 0] * (lo * (1 - f[..., 0]) + hi * f[..., 0])).sum(1)
+            return (w * (lo * (1 - f) + hi * f)).sum(1)
+
+        qa, qb = T["quat"][a0], T["quat"][a1]
+        qb = torch.where((qa * qb).sum(-1, keepdim=True) < 0, -qb, qb)
+        qg = qa * (1 - f) + qb * f  # (W, G, 4)
+        ref_q = qg.gather(1, weights.argmax(1)[:, None, None].expand(-1, 1, 4))
+        qg = torch.where((qg * ref_q).sum(-1, keepdim=True) < 0, -qg, qg)
+        quat = (w * qg).sum(1)
         quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min(1e-9)
-        return {"sway": sway, "height": height, "quat": quat, "hinges": hinges}
+        return {"sway": blend("sway"), "height": blend("height"), "quat": quat, "hinges": blend("hinges")}
 
     def weights_for(self, v_local: torch.Tensor, stand: torch.Tensor, max_angle_deg: float = 60.0) -> torch.Tensor:
         """target blend weights (W, G) for a commanded velocity in the heading frame (W, 2) and a
@@ -261,13 +267,9 @@ class GaitTables:
     def phase_rate(self, weights: torch.Tensor, speed: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
         """cycles per second (W,) of the blend: each moving gait at ``speed / its speed``
         (clamped to [lo, hi]) of its own rate; the standing gait adds nothing"""
-        rate = torch.zeros(weights.shape[0], dtype=self.dtype)
-        for g in range(self.count):
-            if not bool(self.moving[g]):
-                continue
-            s = (speed / self.speed[g]).clamp(lo, hi)
-            rate = rate + weights[:, g] * s / self.period[g]
-        return rate
+        s = (speed.to(self.dtype)[:, None] / self._rate_speed[None, :]).clamp(lo, hi)
+        rate = weights.to(self.dtype) * s / self._rate_period[None, :]
+        return torch.where(self.moving[None, :], rate, torch.zeros_like(rate)).sum(1)
 
 
 def _wrap(a: torch.Tensor) -> torch.Tensor:

@@ -56,7 +56,8 @@ class Validator:
             policy.eval()
         try:
             return run_schedules(policy, self.env, self.schedules, self.seconds, fall_height_m=self.fall_h,
-                                 settle_seconds=e.settle_seconds, fall_window_seconds=e.fall_window_seconds)
+                                 settle_seconds=e.settle_seconds, fall_window_seconds=e.fall_window_seconds,
+                                 record=0)  # (the scores only: no motion kept)
         finally:
             if was:
                 policy.train()

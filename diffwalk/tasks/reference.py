@@ -135,12 +135,16 @@ class CommandedReference:
         alpha = min(1.0, self.dt / max(self.blend_seconds, 1e-9))
         st = traj[-1]
         xy, vel, yaw, phase, w = st["xy"], st["vel"], st["yaw"], st["phase"], st["w"]
+        wt, seen = None, None
         while len(traj) <= n:
             dv = vt - vel
             nv = torch.linalg.vector_norm(dv, dim=-1, keepdim=True)
             vel = vel + dv * torch.clamp(dv_max / nv.clamp_min(1e-12), max=1.0)
             yaw = yaw + torch.clamp(_wrap(self.cmd_facing - yaw), -dyaw_max, dyaw_max)
-            wt = self.tables.weights_for(self._local(vel, yaw), self.cmd_stand, self.max_angle_deg)
+            if wt is None or not (torch.equal(vel, seen[0]) and torch.equal(yaw, seen[1])):
+                # (at the commanded velocity and facing the path's velocity stays put: the same weights)
+                wt = self.tables.weights_for(self._local(vel, yaw), self.cmd_stand, self.max_angle_deg)
+                seen = (vel, yaw)
             w = w + alpha * (wt - w)
             speed = torch.linalg.vector_norm(vel, dim=-1)
             phase = torch.remainder(phase + self.tables.phase_rate(w, speed, *self.cadence) * self.dt, 1.0)
@@ -191,6 +195,22 @@ class CommandedReference:
         quat = quat_mul(qz, pose["quat"])
         return torch.cat([x[:, None], y[:, None], pose["height"][:, None], quat, pose["hinges"]], -1)
 
+    def _motion(self, q0: torch.Tensor, q1: torch.Tensor) -> dict:
+        """velocities (finite differences of the poses one physics step apart) and the bodies'
+        kinematics at ``q0``"""
+        qd = torch.zeros(self.W, self.art.dof_count, dtype=self.dtype)
+        qd[:, 0:3] = (q1[:, 0:3] - q0[:, 0:3]) * self.hz
+        # root angular velocity in the body frame: 2 * conj(q0) * (q1 - q0) / dt (vector part)
+        dq = q1[:, 3:7] * torch.sign((q1[:, 3:7] * q0[:, 3:7]).sum(-1, keepdim=True)) - q0[:, 3:7]
+        conj = q0[:, 3:7] * torch.tensor([-1.0, -1.0, -1.0, 1.0], dtype=self.dtype)
+        qd[:, 3:6] = 2.0 * quat_mul(conj, dq)[:, :3] * self.hz
+        qd[:, 6:] = (q1[:, 7:] - q0[:, 7:]) * self.hz
+        kin = self.kin(q0, qd)
+        m = self.mass
+        com_vel = (kin["com_vel"] * m[None, :, None]).sum(1) / m.sum()
+        return {"qd": qd, "body_pos": kin["body_pos"], "body_quat": kin["body_quat"], "body_vel": kin["com_vel"],
+                "body_angvel": kin["body_angvel"], "com_vel": com_vel}
+
     def ended(self, k: torch.Tensor, hold_steps: int) -> torch.Tensor:
         """(W,) False: commands go on for ever (episodes end by time)"""
         return torch.zeros(torch.as_tensor(k).shape, dtype=torch.bool)
@@ -205,24 +225,66 @@ class CommandedReference:
         if key in self._cache:
             return self._cache[key]
         s0, s1 = self._states_at(d)
-        q0, q1 = self._q(s0), self._q(s1)
-        qd = torch.zeros(self.W, self.art.dof_count, dtype=self.dtype)
-        qd[:, 0:3] = (q1[:, 0:3] - q0[:, 0:3]) * self.hz
-        # root angular velocity in the body frame: 2 * conj(q0) * (q1 - q0) / dt (vector part)
-        dq = q1[:, 3:7] * torch.sign((q1[:, 3:7] * q0[:, 3:7]).sum(-1, keepdim=True)) - q0[:, 3:7]
-        conj = q0[:, 3:7] * torch.tensor([-1.0, -1.0, -1.0, 1.0], dtype=self.dtype)
-        qd[:, 3:6] = 2.0 * quat_mul(conj, dq)[:, :3] * self.hz
-        qd[:, 6:] = (q1[:, 7:] - q0[:, 7:]) * self.hz
-        kin = self.kin(q0, qd)
-        m = self.mass
-        com_vel = (kin["com_vel"] * m[None, :, None]).sum(1) / m.sum()
-        out = {"q": q0, "qd": qd, "body_pos": kin["body_pos"], "body_quat": kin["body_quat"],
-               "body_vel": kin["com_vel"], "body_angvel": kin["body_angvel"], "com_vel": com_vel,
-               "path_xy": s0["xy"], "path_vel": s0["vel"], "yaw": s0["yaw"], "weights": s0["w"], "phase": s0["phase"]}
+        q0 = self._q(s0)
+        out = _LazyReference({"q": q0, "path_xy": s0["xy"], "path_vel": s0["vel"], "yaw": s0["yaw"],
+                              "weights": s0["w"], "phase": s0["phase"]},
+                             lambda: self._motion(q0, self._q(s1)))
         if len(self._cache) > 8:
             self._cache.clear()
         self._cache[key] = out
         return out
+
+
+class _LazyReference(dict):
+    """the reference at some steps: ``q`` and the path at once, the velocities and the bodies'
+    kinematics (``_MOTION``) computed on first use (the residual's base reads only ``q``)"""
+
+    _MOTION = ("qd", "body_pos", "body_quat", "body_vel", "body_angvel", "com_vel")
+
+    def __init__(self, eager: dict, motion):
+        super().__init__(eager)
+        self._motion = motion
+
+    def _fill(self) -> None:
+        if self._motion is not None:
+            fn, self._motion = self._motion, None
+            self.update(fn())
+
+    def __missing__(self, key):
+        if key in self._MOTION and self._motion is not None:
+            self._fill()
+            return dict.__getitem__(self, key)
+        raise KeyError(key)
+
+    def __contains__(self, key) -> bool:
+        return dict.__contains__(self, key) or (self._motion is not None and key in self._MOTION)
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+    def __iter__(self):
+        self._fill()
+        return dict.__iter__(self)
+
+    def __len__(self) -> int:
+        self._fill()
+        return dict.__len__(self)
+
+    def keys(self):
+        self._fill()
+        return dict.keys(self)
+
+    def values(self):
+        self._fill()
+        return dict.values(self)
+
+    def items(self):
+        self._fill()
+        return dict.items(self)
+
+    def copy(self) -> dict:
+        self._fill()
+        return dict(dict.items(self))
 
 
 def heading_of(quat: torch.Tensor) -> torch.Tensor:
