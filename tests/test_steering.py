@@ -408,7 +408,16 @@ def test_segment_measurements_on_a_synthetic_trace():
     tr["fell"][80:, 0] = True
     rows = _segment_rows(tr, sch, [segment_starts(sch[0])], dt, 1.5, 2.0)
     assert rows[1]["fell_at_switch"] and not rows[0]["fell"]
-    assert summarize(rows, tr, sch, [segment_starts(sch[0])], 2.0)["schedules_without_fall_at_switch"] == 0
+    assert rows[1]["fell_after_s"] == pytest.approx(81 * dt - 5.0) and rows[1]["previous_mode"] == "forward"
+    s = summarize(rows, tr, sch, [segment_starts(sch[0])], 2.0)
+    assert s["schedules_without_fall_at_switch"] == 0
+    assert s["falls_by_mode"] == {"stand": 1} and s["falls_at_switch_by_change"] == {"forward->stand": 1}
+    # a fall within the first segment: counted there, not at a switch
+    tr["fell"][30:, 0] = True
+    rows = _segment_rows(tr, sch, [segment_starts(sch[0])], dt, 1.5, 2.0)
+    s = summarize(rows, tr, sch, [segment_starts(sch[0])], 2.0)
+    assert s["falls_by_mode"] == {"forward": 1} and s["falls_at_switch_by_change"] == {}
+    assert rows[1].get("after_fall")
 
 
 # -- the commands ----------------------------------------------------------------------------

@@ -111,9 +111,17 @@ def run(args) -> int:
               f"{fmt(r.get('velocity_error_m_s'), '6.3f')} {fmt(r.get('facing_error_deg'), '6.1f')} "
               f"{fmt(r.get('look_error_deg'), '6.1f')} {fmt(r.get('stand_drift_m'), '6.3f')} "
               f"{fmt(r.get('foot_switch_max_s'), '10.2f')} {fmt(r.get('power_w'), '7.0f')} "
-              f"{'at switch' if r['fell_at_switch'] else ('yes' if r['fell'] else 'no')}")
+              f"{_fell(r)}")
     s = res["summary"]
     print(f"{out}: {s['falls']} fall(s); {s['switches']} switches, "
           f"{'no fall at a switch' if s['schedules_without_fall_at_switch'] == 1 else 'a fall at a switch'}",
           file=sys.stderr)
     return 0
+
+
+def _fell(row: dict) -> str:
+    """'no', or where in its segment the fall came ('at switch' within the fall window after it)"""
+    if not row["fell"] or row.get("after_fall"):
+        return "no" if not row.get("after_fall") else "-"
+    when = f" ({row['fell_after_s']:.1f} s in)" if row.get("fell_after_s") is not None else ""
+    return ("at switch" if row["fell_at_switch"] else "yes") + when

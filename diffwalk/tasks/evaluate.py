@@ -156,6 +156,9 @@ def _segment_rows(tr, schedules, starts, dt, settle, window) -> list[dict]:
                 row["after_fall"] = True
                 rows.append(row)
                 continue
+            if row["fell"]:
+                row["fell_after_s"] = float(t[fell_at] - a)
+                row["previous_mode"] = schedules[w][i - 1].mode if i > 0 else None
             idx = np.flatnonzero(sel)
             vel_idx = idx[(idx - per_s) >= 0]
             vel_idx = vel_idx[t[vel_idx - per_s] >= a]  # the averaging window lies in the segment
@@ -265,6 +268,18 @@ def summarize(rows, tr, schedules, starts, window) -> dict:
     out["schedules_without_fall"] = int(W - fell.sum())
     out["schedules_without_fall_at_switch"] = int(W - len(at_switch))
     out["switches"] = int(sum(len(s) - 1 for s in schedules))
+    # where the falls come: per mode of the segment they come in, and per switch (from -> to)
+    # for those within the fall window after one
+    by_mode: dict[str, int] = {}
+    by_switch: dict[str, int] = {}
+    for r in rows:
+        if r["fell"] and not r.get("after_fall"):
+            by_mode[r["mode"]] = by_mode.get(r["mode"], 0) + 1
+            if r["fell_at_switch"]:
+                k = f"{r['previous_mode']}->{r['mode']}"
+                by_switch[k] = by_switch.get(k, 0) + 1
+    out["falls_by_mode"] = dict(sorted(by_mode.items()))
+    out["falls_at_switch_by_change"] = dict(sorted(by_switch.items(), key=lambda kv: -kv[1]))
     return out
 
 

@@ -67,7 +67,9 @@ def headline(s: dict) -> dict:
             "test/foot_switch_max_s": s.get("foot_switch_max_s"), "test/power_w": g("moving/power_w"),
             "test/contact_correlation": s.get("moving/contact_correlation"),
             "test/flight_fraction": s.get("moving/flight_fraction"),
-            "test/arm_leg_correlation": s.get("moving/arm_leg_correlation")}
+            "test/arm_leg_correlation": s.get("moving/arm_leg_correlation"),
+            "test/falls_by_mode": s.get("falls_by_mode"),
+            "test/falls_at_switch_by_change": s.get("falls_at_switch_by_change")}
 
 
 def targets(h: dict, stand: dict | None) -> dict:
