@@ -330,6 +330,36 @@ def test_env_observes_the_command(env):
     env.auto_commands = True
 
 
+def test_reference_follows_the_character(walker, tables):
+    """style.follow_seconds pulls the path towards the character's root after every decision by
+    decision_seconds / follow_seconds of the offset; 0 leaves it"""
+    from diffwalk.tasks.steering import SteeringEnv
+
+    offsets = {}
+    for follow in (0.0, 0.5):
+        e = SteeringEnv(walker, tables, _problem(style={"gaits": [{"clip": str(ROOT / "mocap" / "walk.bvh")}],
+                                                        "follow_seconds": follow}),
+                        worlds=2, seed=3, randomize=None, auto_commands=False)
+        m = torch.ones(2, dtype=torch.bool)
+        e.commands.set(m, stand=torch.ones(2, dtype=torch.bool))
+        e.reset(m)
+        q = e.q.clone()
+        q[1, 0] += 0.3  # world 1 stands 0.3 m ahead of its reference
+        e.q = q
+        e._kin = None
+        before = (e.q[:, :2] - e.cref.at(e.k)["q"][:, :2]).detach()
+        e.step(torch.zeros(2, e.action_size, dtype=e.dtype))
+        after = (e.q[:, :2] - e.cref.at(e.k)["q"][:, :2]).detach()
+        offsets[follow] = (float(before[1, 0]), float(after[1, 0]))
+        e.close()
+    a = min(1.0, (1 / 15) / 0.5)
+    b0, a0 = offsets[0.0]
+    b1, a1 = offsets[0.5]
+    assert b0 == pytest.approx(0.3, abs=1e-3) and b1 == pytest.approx(0.3, abs=1e-3)
+    assert a0 == pytest.approx(0.3, abs=0.03)  # the free path stays (the character moves a little)
+    assert a1 == pytest.approx(a0 * (1 - a), abs=1e-4)
+
+
 def test_joint_power_equals_generalized_power(env):
     target, strength = env.actions_to_control(torch.zeros(4, env.action_size, dtype=env.dtype))
     tau, om = env.joint_drive(target, strength)

@@ -145,6 +145,11 @@ class StyleConfig(ConfigBase):
     """a gait's cadence is scaled by speed / its speed, clamped to this range"""
     max_angle_deg: float = 60.0
     """a direction of travel farther than this from every gait of the library takes the standing pose"""
+    follow_seconds: float = 0.0
+    """the reference's path is pulled towards the character's root with this time constant [s]
+    after every decision, so that a character that lags or strays is asked to walk on from where
+    it is rather than to catch up (0: the path runs free and the offset grows until the
+    replay's ``env.reset_root_offset_m``)"""
 
     @classmethod
     def from_dict(cls, data=None, *, where: str = ""):
@@ -160,6 +165,7 @@ class StyleConfig(ConfigBase):
     def __post_init__(self):
         n = type(self).__name__
         _positive(n, "weight", self.weight, allow_zero=True)
+        _positive(n, "follow_seconds", self.follow_seconds, allow_zero=True)
         for k in ("accel_m_s2", "turn_rate_deg_s", "blend_seconds", "max_angle_deg"):
             _positive(n, k, getattr(self, k))
         _range(n, "cadence", self.cadence, lo=1e-3)

@@ -183,6 +183,12 @@ class CommandedReference:
         self.k = torch.as_tensor(k, dtype=torch.long).clone()
         self._changed()
 
+    def shift(self, dxy: torch.Tensor) -> None:
+        """move every world's committed path position by ``dxy`` (W, 2) (its velocity, facing,
+        phase and blend stay)"""
+        self.xy = self.xy + dxy.to(self.dtype)
+        self._changed()
+
     # -- poses ---------------------------------------------------------------------------
     def _q(self, st: dict) -> torch.Tensor:
         pose = self.tables.sample(st["phase"], st["w"])

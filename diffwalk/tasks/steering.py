@@ -53,6 +53,7 @@ class SteeringEnv(ImitationEnv):
         self.commands = CommandSampler(problem.commands, self.cref, worlds, env_cfg.decision_seconds, seed, dtype)
         self.auto_commands = bool(auto_commands)
         self.style_weight = float(st.weight)
+        self.follow_seconds = float(st.follow_seconds)
         self.reward_cfg = problem.reward_config()
         self.foot = FootSwitchTracker(worlds, dtype=dtype)
         super().__init__(art, self.cref, env_cfg, problem.loss, worlds=worlds, seed=seed, randomize=randomize,
@@ -198,6 +199,10 @@ class SteeringEnv(ImitationEnv):
         control = self.actions_to_control(action) if self.reward_cfg is not None else None
         r = super().step(action, **kw)
         self.cref.commit(self.k)
+        if self.follow_seconds > 0:
+            a = min(1.0, self.cfg.decision_seconds / self.follow_seconds)
+            root = self.cref.at(self.k)["q"][:, :2]  # (the path plus the gait's sway)
+            self.cref.shift(a * (self.q.detach()[:, :2].to(self.dtype) - root))
         if r.loss is not None:
             kin = self.kinematics()
             if self._feet[0] is not None and self._feet[1] is not None:
