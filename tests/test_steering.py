@@ -508,6 +508,11 @@ def test_gaits_of_one_direction_blend_by_speed(forward_gait):
     assert float(w[0, 0]) == 1.0 and float(w[3, 2]) == 1.0  # clamped at the ends
     assert float(w[1, 0]) == pytest.approx(0.5, abs=0.02) and float(w[1, 1]) == pytest.approx(0.5, abs=0.02)
     assert float(w[2, 2]) == pytest.approx(1.0, abs=1e-3)
+    # speed_blend nearest: one gait of the group, the nearest by speed ratio (0.8 of g: g, not slow;
+    # 0.7 of g: slow, 0.6 < 0.7 and 0.7 / 0.6 < 1 / 0.7)
+    v2 = torch.tensor([0.3, float(g.speed) * 0.8, float(g.speed) * 0.7, float(g.speed) * 1.2])[:, None] * u[None]
+    wn = t.weights_for(v2, torch.zeros(4, dtype=torch.bool), speed_blend="nearest")
+    assert wn.tolist() == [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
     # a cycle that starts elsewhere is shifted back onto the first
     k = g.frames // 3
     rolled = Gait("r", np.roll(g.sway, k, 0), np.roll(g.height, k, 0), np.roll(g.quat, k, 0), np.roll(g.hinges, k, 0),

@@ -212,14 +212,17 @@ class GaitTables:
         quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min(1e-9)
         return {"sway": blend("sway"), "height": blend("height"), "quat": quat, "hinges": blend("hinges")}
 
-    def weights_for(self, v_local: torch.Tensor, stand: torch.Tensor, max_angle_deg: float = 60.0) -> torch.Tensor:
+    def weights_for(self, v_local: torch.Tensor, stand: torch.Tensor, max_angle_deg: float = 60.0,
+                    speed_blend: str = "blend") -> torch.Tensor:
         """target blend weights (W, G) for a commanded velocity in the heading frame (W, 2) and a
         stand flag (W,): the standing gait when standing or slower than 0.05 m/s; else the groups
         of moving gaits (gaits within 20 deg of one direction) either side of the commanded
         direction, interpolated in angle, and within a group the two gaits either side of the
         commanded speed, interpolated in speed (clamped at the group's slowest and fastest); a
         direction with no group within ``max_angle_deg`` takes the standing gait (or the nearest
-        group when the library has no standing gait)"""
+        group when the library has no standing gait). ``speed_blend`` ``nearest``: within a group
+        only the gait nearest in speed (by ratio), its cadence scaled to the speed -- two gaits
+        blended at one phase slide their stance feet where their strides differ"""
         W = v_local.shape[0]
         G = self.count
         v_local = v_local.to(self.dtype)
@@ -250,10 +253,14 @@ class GaitTables:
                     out[:, grp[0]] += wg
                     continue
                 sp = self.speed[grp]
+                gi = torch.tensor(grp)
+                if speed_blend == "nearest":
+                    near = torch.log(speed.clamp_min(1e-6)[:, None] / sp[None, :]).abs().argmin(1)
+                    out.scatter_add_(1, gi[near][:, None], wg[:, None])
+                    continue
                 hi = torch.searchsorted(sp.contiguous(), speed.contiguous()).clamp(1, len(grp) - 1)
                 lo = hi - 1
                 f = ((speed - sp[lo]) / (sp[hi] - sp[lo]).clamp_min(1e-9)).clamp(0.0, 1.0)
-                gi = torch.tensor(grp)
                 out.scatter_add_(1, gi[lo][:, None], (wg * (1 - f))[:, None])
                 out.scatter_add_(1, gi[hi][:, None], (wg * f)[:, None])
         still = stand | (speed < 0.05) | (out.sum(1) <= 0)  # no moving gait at all: the standing one

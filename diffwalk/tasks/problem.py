@@ -145,6 +145,10 @@ class StyleConfig(ConfigBase):
     """a gait's cadence is scaled by speed / its speed, clamped to this range"""
     max_angle_deg: float = 60.0
     """a direction of travel farther than this from every gait of the library takes the standing pose"""
+    speed_blend: str = "blend"
+    """between the gaits of one direction: ``blend`` the two either side of the commanded speed
+    (weighted by it), ``nearest`` only the one nearest in speed, its cadence scaled (two gaits
+    blended at one phase slide their stance feet where their strides differ)"""
     follow_seconds: float = 0.0
     """the reference's path is pulled towards the character's root with this time constant [s]
     after every decision, so that a character that lags or strays is asked to walk on from where
@@ -166,6 +170,8 @@ class StyleConfig(ConfigBase):
         n = type(self).__name__
         _positive(n, "weight", self.weight, allow_zero=True)
         _positive(n, "follow_seconds", self.follow_seconds, allow_zero=True)
+        if self.speed_blend not in ("blend", "nearest"):
+            raise ConfigError(f"{n}.speed_blend: expected 'blend' or 'nearest', got {self.speed_blend!r}")
         for k in ("accel_m_s2", "turn_rate_deg_s", "blend_seconds", "max_angle_deg"):
             _positive(n, k, getattr(self, k))
         _range(n, "cadence", self.cadence, lo=1e-3)

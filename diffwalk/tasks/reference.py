@@ -30,7 +30,7 @@ from .gaits import GaitTables, _wrap
 class CommandedReference:
     def __init__(self, art, tables: GaitTables, worlds: int, hz: float, *, accel: float = 2.0,
                  turn_rate: float = 2.0, blend_seconds: float = 0.4, cadence: tuple[float, float] = (0.6, 1.5),
-                 max_angle_deg: float = 60.0,
+                 max_angle_deg: float = 60.0, speed_blend: str = "blend",
                  dtype=torch.float32):
         self.art = art
         self.tables = tables if tables.dtype == dtype else GaitTables(tables.gaits, dtype=dtype)
@@ -41,6 +41,7 @@ class CommandedReference:
         self.accel, self.turn_rate, self.blend_seconds = float(accel), float(turn_rate), float(blend_seconds)
         self.cadence = (float(cadence[0]), float(cadence[1]))
         self.max_angle_deg = float(max_angle_deg)
+        self.speed_blend = str(speed_blend)
         self.dtype = dtype
         self.kin = WarpKinematics(art, dtype=dtype)
         self.mass = torch.tensor(art.body_mass, dtype=dtype)
@@ -108,7 +109,8 @@ class CommandedReference:
         self.vel = torch.where(m[:, None], v, self.vel)
         ph = torch.zeros(self.W, dtype=self.dtype) if phase is None else phase.to(self.dtype)
         self.phase = torch.where(m, ph, self.phase)
-        wt = self.tables.weights_for(self._local(self.vel, self.yaw), self.cmd_stand, self.max_angle_deg)
+        wt = self.tables.weights_for(self._local(self.vel, self.yaw), self.cmd_stand, self.max_angle_deg,
+                                            self.speed_blend)
         self.w = torch.where(m[:, None], wt, self.w)
         self._changed()
 
@@ -143,7 +145,8 @@ class CommandedReference:
             yaw = yaw + torch.clamp(_wrap(self.cmd_facing - yaw), -dyaw_max, dyaw_max)
             if wt is None or not (torch.equal(vel, seen[0]) and torch.equal(yaw, seen[1])):
                 # (at the commanded velocity and facing the path's velocity stays put: the same weights)
-                wt = self.tables.weights_for(self._local(vel, yaw), self.cmd_stand, self.max_angle_deg)
+                wt = self.tables.weights_for(self._local(vel, yaw), self.cmd_stand, self.max_angle_deg,
+                                            self.speed_blend)
                 seen = (vel, yaw)
             w = w + alpha * (wt - w)
             speed = torch.linalg.vector_norm(vel, dim=-1)

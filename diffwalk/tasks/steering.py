@@ -49,7 +49,8 @@ class SteeringEnv(ImitationEnv):
         self.tables = tables
         self.cref = CommandedReference(art, tables, worlds, env_cfg.physics_hz, accel=st.accel_m_s2,
                                        turn_rate=math.radians(st.turn_rate_deg_s), blend_seconds=st.blend_seconds,
-                                       cadence=st.cadence, max_angle_deg=st.max_angle_deg, dtype=dtype)
+                                       cadence=st.cadence, max_angle_deg=st.max_angle_deg,
+                                       speed_blend=st.speed_blend, dtype=dtype)
         self.commands = CommandSampler(problem.commands, self.cref, worlds, env_cfg.decision_seconds, seed, dtype)
         self.auto_commands = bool(auto_commands)
         self.style_weight = float(st.weight)
