@@ -573,3 +573,24 @@ def test_steering_on_terrain(walker, tables):
         assert out["summary"]["schedules_without_fall"] == 2  # standing on the hills is not a fall
     finally:
         ev.close()
+
+
+def test_reference_foot_slip():
+    """a sidestep with no sidestep gait is the standing pose sliding: its feet slide at the
+    commanded speed; a trajectory-optimised sidestep gait at its own speed slides none"""
+    from diffwalk.character import load_character
+    from diffwalk.tasks.library import build_library, reference_foot_slip
+
+    art = load_character("walker").with_strength("human")
+    p = _problem(commands={"modes": {"forward": 0.5, "left": 0.5}, "speed": {"forward": [1.0, 1.0],
+                                                                         "left": [0.2, 0.4]}})
+    t, _ = build_library(p, art, 75.0, log=lambda s: None)
+    rows = {(r["mode"], round(r["speed_m_s"], 2)): r["stance_foot_speed_m_s"] for r in reference_foot_slip(p, art, t, 75.0)}
+    assert set(rows) == {("forward", 1.0), ("left", 0.2), ("left", 0.3), ("left", 0.4)}
+    for v in (0.2, 0.3, 0.4):
+        assert rows[("left", v)] == pytest.approx(v, abs=0.02)
+    p2 = _problem(commands={"modes": {"left": 1.0}, "speed": {"forward": [1.0, 1.0], "left": [0.4, 0.4]}},
+                  style={"gaits": [{"clip": str(ROOT / "mocap" / "gaits" / "walker_left_0.4.npz")}]})
+    t2, _ = build_library(p2, art, 75.0, log=lambda s: None)
+    (row,) = reference_foot_slip(p2, art, t2, 75.0)
+    assert row["mode"] == "left" and row["stance_foot_speed_m_s"] < 0.02

@@ -11,7 +11,8 @@ Examples::
 A steering problem's run directory (a new one; an existing --out is refused unless
 ``--overwrite`` or ``--resume``):
 
-- ``problem.yaml`` / ``problem.json``: the resolved problem; ``gaits.json``: the gait library;
+- ``problem.yaml`` / ``problem.json``: the resolved problem; ``gaits.json``: the gait library and how fast
+  the commanded reference slides its stance feet per mode and speed;
 - ``policy.pt`` (the best validation's), ``policy_last.pt``, ``checkpoint.pt`` (``--resume``),
   ``ppo_policy.pt`` / ``ppo_checkpoint.pt`` with PPO;
 - ``metrics.json``: the test over random command schedules (seeds never trained or validated
@@ -156,7 +157,7 @@ def run(args) -> int:
 
     from ..learn.imitate import for_character
     from .learners import run_gradient, run_ppo
-    from .library import build_library
+    from .library import SLIP_WARN_M_S, build_library, reference_foot_slip
 
     wp.config.log_level = wp.LOG_WARNING
     if getattr(args, "seeds", None):
@@ -202,7 +203,13 @@ def run(args) -> int:
     if out is None:
         out = make_run_dir(args.out, "train", args.overwrite)
     _save_problem(prob, out)
-    write_json(out / "gaits.json", gait_info)
+    slip = reference_foot_slip(prob, art, tables, env_cfg.physics_hz)
+    write_json(out / "gaits.json", {"gaits": gait_info, "reference_foot_slip": slip})
+    sliding = [f"{r['mode']} {r['speed_m_s']:.2f} m/s: {r['stance_foot_speed_m_s']:.2f}" for r in slip
+               if (r["stance_foot_speed_m_s"] or 0.0) > SLIP_WARN_M_S]
+    if sliding:
+        print(f"note: the commanded reference slides a stance foot (m/s) at {'; '.join(sliding)} "
+              f"(gaits.json; see style.speed_blend and style.cadence)", file=sys.stderr)
     print(f"{out}: training {prob.source or 'the problem'} ({art.name}, drives {art.strength}, {prob.method})",
           file=sys.stderr)
     methods = ["gradient", "ppo"] if prob.method == "both" else [prob.method]

@@ -88,3 +88,82 @@ def build_library(problem, art, hz: float, dtype=torch.float32, log=None) -> tup
         say(f"gait {g.name}: {g.speed:.2f} m/s towards {g.direction_deg if g.direction_deg is not None else 0:+.0f} deg"
             f", period {g.period:.2f} s ({g.source})")
     return GaitTables(gaits, dtype=dtype), info
+
+
+SLIP_WARN_M_S = 0.05
+"""``diffwalk train`` notes a commanded reference whose stance feet slide faster than this [m/s]"""
+
+
+def reference_foot_slip(problem, art, tables: GaitTables, hz: float, seconds: float = 3.0,
+                        settle_seconds: float = 1.0, contact_m: float = 0.01) -> list[dict]:
+    """How far the commanded reference's stance feet slide: per moving mode of the problem's
+    commands and per speed (the low end, middle and high end of its range), the mean horizontal
+    speed [m/s] of each foot's lowest contact point over the steps where it is within
+    ``contact_m`` of the ground in this step and the one before (the larger foot's), over
+    ``seconds`` of a constant command after ``settle_seconds``. A reference that slides its feet
+    asks the character for what friction does not give: cadence clamped (``style.cadence``)
+    below a gait's speed, a direction no gait covers, two gaits of different strides blended at
+    one phase (``style.speed_blend: blend``)"""
+    import math
+
+    from ..rewards import Skeleton
+    from ..rewards.quat import quat_rotate
+    from ..sim.model import contact_points
+    from .commands import MODE_OFFSET_DEG
+    from .reference import CommandedReference
+
+    sk = Skeleton.from_articulation(art)
+    feet = [f for f in (sk.foot_l, sk.foot_r) if f is not None]
+    modes = [m for m in ("forward", "backward", "left", "right") if problem.commands.modes.get(m, 0) > 0]
+    cb, cl, cr = contact_points(art)
+    cb = np.asarray(cb)
+    if not feet or not modes or not all((cb == f).any() for f in feet):
+        return []
+    probes = []
+    for m in modes:
+        lo, hi = problem.commands.speed.get(m, problem.commands.speed["forward"])
+        for v in sorted({lo, 0.5 * (lo + hi), hi}):
+            if v > 0.05:
+                probes.append((m, float(v)))
+    st = problem.style
+    W = len(probes)
+    d = torch.float64
+    cref = CommandedReference(art, tables if tables.dtype == d else GaitTables(tables.gaits, dtype=d), W, hz,
+                              accel=st.accel_m_s2, turn_rate=math.radians(st.turn_rate_deg_s),
+                              blend_seconds=st.blend_seconds, cadence=st.cadence, max_angle_deg=st.max_angle_deg,
+                              speed_blend=st.speed_blend, dtype=d)
+    # the path along +x, the facing turned by each mode's look offset (backwards: 180 deg)
+    off = torch.tensor([math.radians(MODE_OFFSET_DEG[m]) for m, _ in probes], dtype=d)
+    speed = torch.tensor([v for _, v in probes], dtype=d)
+    vel = torch.stack([speed * torch.cos(-off), speed * torch.sin(-off)], -1)  # in the facing's frame
+    every = torch.ones(W, dtype=torch.bool)
+    cref.command(every, velocity=vel, facing=off, stand=torch.zeros(W, dtype=torch.bool))
+    cref.reset(every, torch.zeros(W, dtype=torch.long), torch.zeros(W, 2, dtype=d))
+    sel = [np.flatnonzero(cb == f) for f in feet]
+    local = [torch.tensor(np.asarray(cl)[i], dtype=d) for i in sel]
+    radius = [np.asarray(cr)[i] for i in sel]
+    n0, n = int(round(settle_seconds * hz)), int(round((settle_seconds + seconds) * hz))
+    pts = [[] for _ in feet]  # per foot (T, W, spheres, 3): its contact points, z above the ground
+    for i in range(n + 1):
+        if i >= n0:
+            r = cref.at(cref.k)
+            for j, f in enumerate(feet):
+                pos, rot = r["body_pos"][:, f], r["body_quat"][:, f]
+                x = (pos[:, None] + quat_rotate(rot[:, None].expand(-1, len(sel[j]), 4),
+                                                local[j][None].expand(W, -1, 3))).numpy()
+                x[..., 2] -= radius[j][None]
+                pts[j].append(x)
+        cref.commit(cref.k + 1)
+    out = []
+    rates = []
+    for j in range(len(feet)):
+        x = np.stack(pts[j])
+        low = x[1:, ..., 2].argmin(-1)  # (T-1, W): the lowest point, followed from the step before
+        tt, ww = np.meshgrid(np.arange(x.shape[0] - 1), np.arange(W), indexing="ij")
+        a, b = x[tt, ww, low], x[tt + 1, ww, low]
+        down = (a[..., 2] < contact_m) & (b[..., 2] < contact_m)
+        rates.append((np.linalg.norm(b[..., :2] - a[..., :2], axis=-1) * hz, down))
+    for w, (m, s) in enumerate(probes):
+        per_foot = [float(np.median(v[dn[:, w], w])) for v, dn in rates if dn[:, w].any()]
+        out.append({"mode": m, "speed_m_s": s, "stance_foot_speed_m_s": max(per_foot) if per_foot else None})
+    return out
