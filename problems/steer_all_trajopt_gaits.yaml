@@ -3,7 +3,7 @@
 # command taking the gait nearest in speed (its cadence scaled, never two gaits blended at one
 # phase), and the reference's path pulled towards the character (style.follow_seconds). The
 # commanded reference then slides no stance foot (`reference_foot_slip` in gaits.json: at most
-# 0.01 m/s over the commanded speeds, where the walk clip's looped cycle slides one by 0.15 m/s).
+# 0.01 m/s over the commanded speeds, where the walk clip's looped cycle slides one by 0.12 m/s).
 #   diffwalk train problems/steer_all_trajopt_gaits.yaml --out runs/steer_all_trajopt_gaits
 #   (--quick: a smoke run with every output)
 # Schema: diffwalk/tasks/problem.py (unknown keys are errors).
