@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from ..errors import UsageError
 from ..learn.runfiles import Writer, eval_schedule, existing_checkpoint, finite_weights, save_finite_policy, write_history
