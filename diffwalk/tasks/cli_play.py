@@ -121,7 +121,9 @@ def run(args) -> int:
 
 def _fell(row: dict) -> str:
     """'no', or where in its segment the fall came ('at switch' within the fall window after it)"""
-    if not row["fell"] or row.get("after_fall"):
-        return "no" if not row.get("after_fall") else "-"
+    if row.get("after_fall"):
+        return "-"
+    if not row["fell"]:
+        return "no"
     when = f" ({row['fell_after_s']:.1f} s in)" if row.get("fell_after_s") is not None else ""
     return ("at switch" if row["fell_at_switch"] else "yes") + when

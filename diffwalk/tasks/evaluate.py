@@ -21,6 +21,7 @@ start on the first segment's reference. Measured per segment and schedule, from
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import torch
@@ -270,16 +271,10 @@ def summarize(rows, tr, schedules, starts, window) -> dict:
     out["switches"] = int(sum(len(s) - 1 for s in schedules))
     # where the falls come: per mode of the segment they come in, and per switch (from -> to)
     # for those within the fall window after one
-    by_mode: dict[str, int] = {}
-    by_switch: dict[str, int] = {}
-    for r in rows:
-        if r["fell"] and not r.get("after_fall"):
-            by_mode[r["mode"]] = by_mode.get(r["mode"], 0) + 1
-            if r["fell_at_switch"]:
-                k = f"{r['previous_mode']}->{r['mode']}"
-                by_switch[k] = by_switch.get(k, 0) + 1
-    out["falls_by_mode"] = dict(sorted(by_mode.items()))
-    out["falls_at_switch_by_change"] = dict(sorted(by_switch.items(), key=lambda kv: -kv[1]))
+    came = [r for r in rows if r["fell"] and not r.get("after_fall")]
+    out["falls_by_mode"] = dict(sorted(Counter(r["mode"] for r in came).items()))
+    out["falls_at_switch_by_change"] = dict(Counter(f"{r['previous_mode']}->{r['mode']}" for r in came
+                                                    if r["fell_at_switch"]).most_common())
     return out
 
 

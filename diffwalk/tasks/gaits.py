@@ -169,8 +169,8 @@ class GaitTables:
         # samples all gaits at once
         self._frames = torch.tensor([len(h) for h in self.height], dtype=torch.long)
         self._offset = torch.cumsum(self._frames, 0) - self._frames
-        self._flat = {"sway": torch.cat(self.sway), "height": torch.cat(self.height), "quat": torch.cat(self.quat),
-                      "hinges": torch.cat(self.hinges)}
+        self._flat = {"sway": torch.cat(self.sway), "height": torch.cat(self.height)[:, None],
+                      "quat": torch.cat(self.quat), "hinges": torch.cat(self.hinges)}
         self._rate_speed = torch.where(self.moving, self.speed, torch.ones_like(self.speed))
         self._rate_period = torch.where(self.moving, self.period, torch.ones_like(self.period))
 
@@ -196,12 +196,8 @@ class GaitTables:
         w = weights.to(self.dtype)[..., None]
         T = self._flat
 
-        def blend(name):
-            v = T[name]
-            lo, hi = v[a0], v[a1]
-            if v.dim() == 1:
-                return (w[..., 0] * (lo * (1 - f[..., 0]) + hi * f[..., 0])).sum(1)
-            return (w * (lo * (1 - f) + hi * f)).sum(1)
+        def blend(name):  # (W, dims): the weighted sum of each gait's interpolated frames
+            return (w * (T[name][a0] * (1 - f) + T[name][a1] * f)).sum(1)
 
         qa, qb = T["quat"][a0], T["quat"][a1]
         qb = torch.where((qa * qb).sum(-1, keepdim=True) < 0, -qb, qb)
@@ -210,7 +206,7 @@ class GaitTables:
         qg = torch.where((qg * ref_q).sum(-1, keepdim=True) < 0, -qg, qg)
         quat = (w * qg).sum(1)
         quat = quat / torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min(1e-9)
-        return {"sway": blend("sway"), "height": blend("height"), "quat": quat, "hinges": blend("hinges")}
+        return {"sway": blend("sway"), "height": blend("height")[:, 0], "quat": quat, "hinges": blend("hinges")}
 
     def weights_for(self, v_local: torch.Tensor, stand: torch.Tensor, max_angle_deg: float = 60.0,
                     speed_blend: str = "blend") -> torch.Tensor:

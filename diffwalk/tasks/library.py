@@ -97,13 +97,13 @@ SLIP_WARN_M_S = 0.05
 def reference_foot_slip(problem, art, tables: GaitTables, hz: float, seconds: float = 3.0,
                         settle_seconds: float = 1.0, contact_m: float = 0.01) -> list[dict]:
     """How far the commanded reference's stance feet slide: per moving mode of the problem's
-    commands and per speed (the low end, middle and high end of its range), the mean horizontal
-    speed [m/s] of each foot's lowest contact point over the steps where it is within
-    ``contact_m`` of the ground in this step and the one before (the larger foot's), over
-    ``seconds`` of a constant command after ``settle_seconds``. A reference that slides its feet
-    asks the character for what friction does not give: cadence clamped (``style.cadence``)
-    below a gait's speed, a direction no gait covers, two gaits of different strides blended at
-    one phase (``style.speed_blend: blend``)"""
+    commands and per speed (the low end, middle and high end of its range), the median
+    horizontal speed [m/s] of each foot's lowest contact point over the steps where that point
+    is within ``contact_m`` of the ground in this step and the one before (the larger of the two
+    feet), over ``seconds`` of a constant command after ``settle_seconds``. A reference that
+    slides its feet asks the character for what friction does not give: cadence clamped
+    (``style.cadence``) below a gait's speed, a direction no gait covers, two gaits of different
+    strides blended at one phase (``style.speed_blend: blend``)"""
     import math
 
     from ..rewards import Skeleton
@@ -115,55 +115,41 @@ def reference_foot_slip(problem, art, tables: GaitTables, hz: float, seconds: fl
     sk = Skeleton.from_articulation(art)
     feet = [f for f in (sk.foot_l, sk.foot_r) if f is not None]
     modes = [m for m in ("forward", "backward", "left", "right") if problem.commands.modes.get(m, 0) > 0]
-    cb, cl, cr = contact_points(art)
-    cb = np.asarray(cb)
+    cb, cl, cr = (np.asarray(x) for x in contact_points(art))
     if not feet or not modes or not all((cb == f).any() for f in feet):
         return []
     probes = []
     for m in modes:
         lo, hi = problem.commands.speed.get(m, problem.commands.speed["forward"])
-        for v in sorted({lo, 0.5 * (lo + hi), hi}):
-            if v > 0.05:
-                probes.append((m, float(v)))
-    st = problem.style
-    W = len(probes)
-    d = torch.float64
-    cref = CommandedReference(art, tables if tables.dtype == d else GaitTables(tables.gaits, dtype=d), W, hz,
-                              accel=st.accel_m_s2, turn_rate=math.radians(st.turn_rate_deg_s),
-                              blend_seconds=st.blend_seconds, cadence=st.cadence, max_angle_deg=st.max_angle_deg,
-                              speed_blend=st.speed_blend, dtype=d)
+        probes += [(m, float(v)) for v in sorted({lo, 0.5 * (lo + hi), hi}) if v > 0.05]
+    W, d = len(probes), torch.float64
+    cref = CommandedReference.for_style(art, tables, W, hz, problem.style, dtype=d)
     # the path along +x, the facing turned by each mode's look offset (backwards: 180 deg)
     off = torch.tensor([math.radians(MODE_OFFSET_DEG[m]) for m, _ in probes], dtype=d)
     speed = torch.tensor([v for _, v in probes], dtype=d)
-    vel = torch.stack([speed * torch.cos(-off), speed * torch.sin(-off)], -1)  # in the facing's frame
     every = torch.ones(W, dtype=torch.bool)
-    cref.command(every, velocity=vel, facing=off, stand=torch.zeros(W, dtype=torch.bool))
+    cref.command(every, velocity=torch.stack([speed * torch.cos(-off), speed * torch.sin(-off)], -1), facing=off,
+                 stand=torch.zeros(W, dtype=torch.bool))
     cref.reset(every, torch.zeros(W, dtype=torch.long), torch.zeros(W, 2, dtype=d))
-    sel = [np.flatnonzero(cb == f) for f in feet]
-    local = [torch.tensor(np.asarray(cl)[i], dtype=d) for i in sel]
-    radius = [np.asarray(cr)[i] for i in sel]
     n0, n = int(round(settle_seconds * hz)), int(round((settle_seconds + seconds) * hz))
-    pts = [[] for _ in feet]  # per foot (T, W, spheres, 3): its contact points, z above the ground
-    for i in range(n + 1):
-        if i >= n0:
-            r = cref.at(cref.k)
-            for j, f in enumerate(feet):
-                pos, rot = r["body_pos"][:, f], r["body_quat"][:, f]
-                x = (pos[:, None] + quat_rotate(rot[:, None].expand(-1, len(sel[j]), 4),
-                                                local[j][None].expand(W, -1, 3))).numpy()
-                x[..., 2] -= radius[j][None]
-                pts[j].append(x)
-        cref.commit(cref.k + 1)
-    out = []
+    cref.commit(torch.full((W,), n0, dtype=torch.long))
+    q = torch.stack([cref.at(cref.k + i)["q"] for i in range(n - n0 + 1)])  # (T, W, nq): poses only
+    kin = cref.kin(q.reshape(-1, q.shape[-1]), None)
     rates = []
-    for j in range(len(feet)):
-        x = np.stack(pts[j])
+    for f in feet:  # the foot's contact points in the world, z above the ground: (T, W, points, 3)
+        i = np.flatnonzero(cb == f)
+        pos, rot = kin["body_pos"][:, f], kin["body_quat"][:, f]
+        loc = torch.tensor(cl[i], dtype=d)
+        x = (pos[:, None] + quat_rotate(rot[:, None].expand(-1, len(i), 4), loc[None].expand(len(pos), -1, 3)))
+        x = x.reshape(q.shape[0], W, len(i), 3).numpy().copy()
+        x[..., 2] -= cr[i]
         low = x[1:, ..., 2].argmin(-1)  # (T-1, W): the lowest point, followed from the step before
         tt, ww = np.meshgrid(np.arange(x.shape[0] - 1), np.arange(W), indexing="ij")
         a, b = x[tt, ww, low], x[tt + 1, ww, low]
-        down = (a[..., 2] < contact_m) & (b[..., 2] < contact_m)
-        rates.append((np.linalg.norm(b[..., :2] - a[..., :2], axis=-1) * hz, down))
+        rates.append((np.linalg.norm(b[..., :2] - a[..., :2], axis=-1) * hz,
+                      (a[..., 2] < contact_m) & (b[..., 2] < contact_m)))
+    out = []
     for w, (m, s) in enumerate(probes):
-        per_foot = [float(np.median(v[dn[:, w], w])) for v, dn in rates if dn[:, w].any()]
+        per_foot = [float(np.median(v[on[:, w], w])) for v, on in rates if on[:, w].any()]
         out.append({"mode": m, "speed_m_s": s, "stance_foot_speed_m_s": max(per_foot) if per_foot else None})
     return out

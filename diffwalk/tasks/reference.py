@@ -20,6 +20,8 @@ facing [m/s] (x forward, y left), ``facing`` (W,) [rad], ``stand`` (W,) bool.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from ..rewards.quat import quat_mul
@@ -58,6 +60,14 @@ class CommandedReference:
         self._traj: list[dict] = []
         self.frames = max(g.frames for g in tables.gaits)
         """phase resolution of ``reset`` (the longest gait's frames)"""
+
+    @classmethod
+    def for_style(cls, art, tables: GaitTables, worlds: int, hz: float, style, dtype=torch.float32):
+        """the reference a problem's ``style`` section (:class:`diffwalk.tasks.problem.StyleConfig`)
+        poses"""
+        return cls(art, tables, worlds, hz, accel=style.accel_m_s2, turn_rate=math.radians(style.turn_rate_deg_s),
+                   blend_seconds=style.blend_seconds, cadence=style.cadence, max_angle_deg=style.max_angle_deg,
+                   speed_blend=style.speed_blend, dtype=dtype)
 
     # -- the Playback interface ------------------------------------------------------------
     @property
@@ -110,7 +120,7 @@ class CommandedReference:
         ph = torch.zeros(self.W, dtype=self.dtype) if phase is None else phase.to(self.dtype)
         self.phase = torch.where(m, ph, self.phase)
         wt = self.tables.weights_for(self._local(self.vel, self.yaw), self.cmd_stand, self.max_angle_deg,
-                                            self.speed_blend)
+                                     self.speed_blend)
         self.w = torch.where(m[:, None], wt, self.w)
         self._changed()
 

@@ -23,7 +23,6 @@ them (``commands.set``).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import torch
 
@@ -47,10 +46,7 @@ class SteeringEnv(ImitationEnv):
         st = problem.style
         self.problem = problem
         self.tables = tables
-        self.cref = CommandedReference(art, tables, worlds, env_cfg.physics_hz, accel=st.accel_m_s2,
-                                       turn_rate=math.radians(st.turn_rate_deg_s), blend_seconds=st.blend_seconds,
-                                       cadence=st.cadence, max_angle_deg=st.max_angle_deg,
-                                       speed_blend=st.speed_blend, dtype=dtype)
+        self.cref = CommandedReference.for_style(art, tables, worlds, env_cfg.physics_hz, st, dtype=dtype)
         self.commands = CommandSampler(problem.commands, self.cref, worlds, env_cfg.decision_seconds, seed, dtype)
         self.auto_commands = bool(auto_commands)
         self.style_weight = float(st.weight)
